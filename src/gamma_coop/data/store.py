@@ -1,0 +1,130 @@
+"""The trajectory store: start state + joint actions + rewards + metadata, many trajectories per file.
+
+A trajectory is deterministic given its start state and joint actions, so states and observations are not
+stored: `replay_states` regenerates them with one jitted `lax.scan`. A 400-step episode costs 800 bytes of
+actions plus its start state. Files are `.npz` archives (zip, CRC-checked) written atomically; a header records
+the schema version, and every array is checked on load so a truncated or altered file fails with one message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import zipfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gamma_coop.overcooked.env import Overcooked, State
+
+SCHEMA_VERSION = 1
+_STATE_FIELDS = [f.name for f in dataclasses.fields(State)]
+
+
+class TrajectoryFileError(ValueError):
+    """A trajectory file that cannot be read; the message names the file and the problem."""
+
+
+@dataclasses.dataclass
+class Trajectory:
+    layout: str
+    dynamics: str
+    start: State                 # unbatched start state
+    actions: np.ndarray          # int8[T, 2]
+    rewards: np.ndarray          # float32[T] sparse team reward of each step
+    meta: dict = dataclasses.field(default_factory=dict)  # source, player_ids, split, anything JSON
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def save_trajectories(path: str | Path, trajectories: list[Trajectory], extra: dict | None = None) -> Path:
+    """Write trajectories to `path` (an .npz archive), atomically: a crash never leaves a half-written file."""
+    path = Path(path)
+    if not trajectories:
+        raise ValueError("no trajectories to save")
+    arrays: dict[str, np.ndarray] = {}
+    groups: dict[tuple, list[int]] = {}
+    for index, t in enumerate(trajectories):
+        shapes = tuple(np.shape(getattr(t.start, f)) for f in _STATE_FIELDS)
+        groups.setdefault((t.layout, shapes), []).append(index)
+    group_of = np.zeros(len(trajectories), np.int32)
+    row_of = np.zeros(len(trajectories), np.int32)
+    for g, (key, members) in enumerate(groups.items()):
+        for row, index in enumerate(members):
+            group_of[index], row_of[index] = g, row
+        for f in _STATE_FIELDS:
+            arrays[f"start{g}.{f}"] = np.stack([np.asarray(getattr(trajectories[i].start, f)) for i in members])
+    lengths = np.array([len(t) for t in trajectories], np.int64)
+    arrays["actions"] = np.concatenate([np.asarray(t.actions, np.int8).reshape(-1, 2) for t in trajectories])
+    arrays["rewards"] = np.concatenate([np.asarray(t.rewards, np.float32).reshape(-1) for t in trajectories])
+    arrays["lengths"], arrays["group"], arrays["row"] = lengths, group_of, row_of
+    header = {"schema_version": SCHEMA_VERSION, "count": len(trajectories), "groups": len(groups),
+              "trajectories": [{"layout": t.layout, "dynamics": t.dynamics, **t.meta} for t in trajectories],
+              **(extra or {})}
+    arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_trajectories(path: str | Path) -> list[Trajectory]:
+    path = Path(path)
+
+    def fail(problem):
+        raise TrajectoryFileError(f"{path}: {problem}")
+
+    if not path.is_file():
+        fail("no such trajectory file")
+    try:
+        with np.load(path, allow_pickle=False) as archive:
+            data = {k: archive[k] for k in archive.files}
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
+        fail(f"not a readable trajectory file, truncated or corrupt ({err.__class__.__name__}: {err})")
+    if "header" not in data:
+        fail("no header: not a trajectory file")
+    try:
+        header = json.loads(data["header"].tobytes().decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        fail(f"corrupt header ({err})")
+    if header.get("schema_version") != SCHEMA_VERSION:
+        fail(f"schema version {header.get('schema_version')} (this code reads version {SCHEMA_VERSION})")
+    count = header["count"]
+    lengths = data.get("lengths")
+    if lengths is None or len(lengths) != count or len(header["trajectories"]) != count \
+            or data["actions"].shape != (int(lengths.sum()), 2) or data["rewards"].shape != (int(lengths.sum()),):
+        fail("array sizes do not match the header (truncated or altered file)")
+    if np.any(data["actions"] < 0) or np.any(data["actions"] >= 6):
+        fail("actions outside 0..5")
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    out = []
+    for i, meta in enumerate(header["trajectories"]):
+        g, r = int(data["group"][i]), int(data["row"][i])
+        try:
+            start = State(**{f: jnp.asarray(data[f"start{g}.{f}"][r]) for f in _STATE_FIELDS})
+        except KeyError as err:
+            fail(f"missing start-state array {err}")
+        meta = dict(meta)
+        layout, dynamics = meta.pop("layout"), meta.pop("dynamics")
+        out.append(Trajectory(layout=layout, dynamics=dynamics, start=start,
+                              actions=data["actions"][offsets[i]:offsets[i + 1]],
+                              rewards=data["rewards"][offsets[i]:offsets[i + 1]], meta=meta))
+    return out
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def replay_states(env: Overcooked, start: State, actions) -> tuple[State, jax.Array, dict]:
+    """Replay joint actions [T, 2] from `start`: the T next states (stacked), rewards and infos."""
+    def body(state, joint_action):
+        state, reward, info = env.step(None, state, joint_action)
+        return state, (state, reward, info)
+    return jax.lax.scan(body, start, jnp.asarray(actions, jnp.int32))[1]
