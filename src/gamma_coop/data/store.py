@@ -13,6 +13,7 @@ import functools
 import json
 import os
 import zipfile
+import zlib
 from pathlib import Path
 
 import jax
@@ -88,7 +89,7 @@ def load_trajectories(path: str | Path) -> list[Trajectory]:
     try:
         with np.load(path, allow_pickle=False) as archive:
             data = {k: archive[k] for k in archive.files}
-    except (zipfile.BadZipFile, EOFError, OSError, ValueError, KeyError) as err:
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as err:
         fail(f"not a readable trajectory file, truncated or corrupt ({err.__class__.__name__}: {err})")
     if "header" not in data:
         fail("no header: not a trajectory file")

@@ -65,6 +65,8 @@ class Overcooked:
     def __init__(self, layout: L.Layout | str, dynamics: str | None = None, horizon: int = 400,
                  random_start_pos: bool = False, random_object_prob: float = 0.0):
         layout = L.load_layout(layout) if isinstance(layout, str) else layout
+        if layout.num_players != 2:
+            raise ValueError(f"layout {layout.name!r} has {layout.num_players} players; this game is for two")
         if dynamics is None:
             dynamics = "old" if layout.name in L.PAPER_LAYOUTS else "new"
         if dynamics not in ("old", "new"):
@@ -76,45 +78,46 @@ class Overcooked:
         self.width, self.height = layout.width, layout.height
         self.num_cells = self.width * self.height
 
-        terrain = layout.terrain.reshape(-1)
+        # Cells are numbered column by column, c = x * H + y, so a [N, C] array reshapes straight into
+        # overcooked_ai's [W, H, C] observation grids.
+        terrain = layout.terrain.T.reshape(-1)
         self._terrain = jnp.asarray(terrain)
         self._is_floor = jnp.asarray(terrain == L.FLOOR)
         self._is_pot = jnp.asarray(terrain == L.POT)
         self._is_counter = jnp.asarray(terrain == L.COUNTER)
-        self._recipe_time = jnp.asarray(layout.recipe_time.reshape(-1))
-        self._recipe_value = jnp.asarray(layout.recipe_value)
-        self._directions = jnp.asarray(L.DIRECTIONS)
+        self._cook_time = _recipe_table_fn(layout.recipe_time)
+        self._recipe_value = jnp.asarray(layout.recipe_value.reshape(-1), jnp.float32)
         shaping = layout.shaping
         self._placement_reward = float(shaping["PLACEMENT_IN_POT_REW"])
         self._dish_reward = float(shaping["DISH_PICKUP_REWARD"])
         self._soup_reward = float(shaping["SOUP_PICKUP_REWARD"])
 
-        floor_cells = np.array([y * self.width + x for x, y in layout.cells(L.FLOOR)])
-        pairs = np.array([(a, b) for a in floor_cells for b in floor_cells if a != b])
-        self._start_pairs = jnp.asarray(np.stack([pairs % self.width, pairs // self.width], -1))  # [P, 2, 2]
+        floor = layout.cells(L.FLOOR)
+        self._start_pairs = jnp.asarray([(a, b) for a in floor for b in floor if a != b], jnp.int32)  # [P, 2, 2]
 
         # Static parts of the observations.
-        static = np.zeros((self.height, self.width, 6), np.uint8)
-        for channel, code in enumerate((L.POT, L.COUNTER, L.ONION_DISPENSER, L.TOMATO_DISPENSER,
-                                        L.DISH_DISPENSER, L.SERVING)):
-            static[..., channel] = layout.terrain == code
-        self._static_channels = jnp.asarray(static.transpose(1, 0, 2))  # [W, H, 6]
+        static = np.stack([terrain == code for code in (L.POT, L.COUNTER, L.ONION_DISPENSER, L.TOMATO_DISPENSER,
+                                                        L.DISH_DISPENSER, L.SERVING)], -1)
         self.obs_dtype = jnp.uint8 if layout.recipe_time.max() <= 255 else jnp.int32
+        self._static_channels = jnp.asarray(static, self.obs_dtype)  # [N, 6]
         tables = L.planner_tables(layout)
-        self._closest = jnp.asarray(np.stack([tables[k] for k in ("onion", "tomato", "dish", "serving",
-                                                                   "pot0", "pot1")], -1))  # [N, 4, 6]
-        walls = np.zeros((self.num_cells, 4), np.float32)
-        for y in range(1, self.height - 1):
-            for x in range(1, self.width - 1):
-                for d, (dx, dy) in enumerate(L.DIRECTIONS):
-                    walls[y * self.width + x, d] = layout.terrain[y + dy, x + dx] != L.FLOOR
-        self._walls = jnp.asarray(walls)
+        closest = np.stack([tables[k] for k in ("onion", "tomato", "dish", "serving", "pot0", "pot1")], 3)
+        self._closest = jnp.asarray(closest.transpose(1, 0, 2, 3, 4).reshape(self.num_cells, 4, 12))
+        walls = np.zeros((self.width, self.height, 4), np.float32)
+        for x, y in floor:
+            for d, (dx, dy) in enumerate(L.DIRECTIONS):
+                walls[x, y, d] = layout.terrain[y + dy, x + dx] != L.FLOOR
+        self._walls = jnp.asarray(walls.reshape(self.num_cells, 4))
 
         if layout.start_state is not None:
             from gamma_coop.overcooked.oai_format import state_from_oai_dict
             self._layout_start = state_from_oai_dict(self, layout.start_state)
         else:
             self._layout_start = None
+
+    def cell(self, xy: jax.Array) -> jax.Array:
+        """Cell index of (x, y) positions [..., 2]."""
+        return xy[..., 0] * self.height + xy[..., 1]
 
     def __repr__(self) -> str:
         return f"Overcooked({self.layout.name!r}, dynamics={self.dynamics!r}, horizon={self.horizon})"
@@ -168,36 +171,30 @@ class Overcooked:
     # ------------------------------------------------------------------------------------------ step
     def cook_time(self, soup: jax.Array) -> jax.Array:
         """Cook time of soups given as [..., 2] (onions, tomatoes)."""
-        return self._recipe_time[soup[..., 0] * 4 + soup[..., 1]]
+        return self._cook_time(soup[..., 0], soup[..., 1])
 
     def step(self, key: jax.Array, state: State, actions: jax.Array):
         """Advance one step. Returns (state, sparse team reward, info); `key` is unused (the game is
         deterministic) and kept so the signature matches stochastic environments."""
         del key
         actions = jnp.asarray(actions, jnp.int32)
-        n = self.num_cells
-        cells = jnp.arange(n)
-        old = (state.obj == SOUP) & self._is_pot
+        cells = jnp.arange(self.num_cells)
         idle = state.tick < 0
-        ready = ~idle & (state.tick >= self.cook_time(state.soup))
-        n_ingredients = state.soup.sum(-1)
-        # Pots that make a dish pickup useful: ready, cooking, or idle with 1..2 ingredients (from before the step).
-        needing_dish = jnp.sum(old & (~idle | (n_ingredients < L.MAX_INGREDIENTS)))
+        in_pot = (state.obj == SOUP) & self._is_pot
+        # Pots that make a dish pickup useful: ready, cooking, or idle with 1..2 ingredients (before the step).
+        needing_dish = jnp.sum(in_pot & (~idle | (state.soup.sum(-1) < L.MAX_INGREDIENTS)))
 
         obj, soup, tick = state.obj, state.soup, state.tick
         held, held_soup = state.held, state.held_soup
-        sparse = [jnp.float32(0)] * 2
-        shaped = [jnp.float32(0)] * 2
-        events = {name: [jnp.int32(0)] * 2 for name in EVENTS}
-
+        sparse, shaped = [], []
+        events = {name: [] for name in EVENTS}
         for i in range(2):  # player 0 first, player 1 sees the result
-            target_xy = state.pos[i] + self._directions[state.dir[i]]
-            c = target_xy[1] * self.width + target_xy[0]
-            at = cells == c
-            terrain = self._terrain[c]
+            at = cells == self.cell(state.pos[i] + _direction_vector(state.dir[i]))
+            terrain = _pick(at, self._terrain)
             interact = actions[i] == INTERACT
-            h, o = held[i], obj[c]
-            c_soup, c_tick = soup[c], tick[c]
+            h, hs = held[i], held_soup[i]
+            o, c_tick = _pick(at, obj), _pick(at, tick)
+            c_soup = jnp.stack([_pick(at, soup[:, 0]), _pick(at, soup[:, 1])])
             c_ready = (o == SOUP) & (c_tick >= 0) & (c_tick >= self.cook_time(c_soup))
             empty_hand = h == NOTHING
 
@@ -210,34 +207,31 @@ class Overcooked:
             on_pot = interact & (terrain == L.POT)
             start = on_pot & empty_hand & (o == SOUP) & (c_tick < 0) & (self.dynamics == "new")
             serve_soup = on_pot & (h == DISH) & c_ready
-            is_ingredient = (h == ONION) | (h == TOMATO)
             pot_full = (o == SOUP) & ((c_tick >= 0) | (c_soup.sum() >= L.MAX_INGREDIENTS))
-            pour = on_pot & is_ingredient & ~pot_full
+            pour = on_pot & ((h == ONION) | (h == TOMATO)) & ~pot_full
             deliver = interact & (terrain == L.SERVING) & (h == SOUP)
+            dish_useful = ~jnp.any((obj == DISH) & self._is_counter) & (jnp.sum(held == DISH) < needing_dish)
 
-            dish_useful = (~jnp.any((obj == DISH) & self._is_counter)) & (jnp.sum(held == DISH) < needing_dish)
-            reward = jnp.where(deliver, self._delivery_reward(state, held_soup[i]), 0.0)
-
-            # Cell c after the interact.
-            added = jnp.where(h == ONION, jnp.array([1, 0]), jnp.array([0, 1]))
-            new_o = jnp.select([drop, pick | serve_soup, pour], [h, NOTHING, SOUP], o)
-            new_soup = jnp.select([drop, pick | serve_soup, pour], [held_soup[i], jnp.zeros(2, jnp.int32),
-                                                                    c_soup * (o == SOUP) + added], c_soup)
-            new_tick = jnp.select([drop & (h == SOUP), drop | pick | serve_soup, start, pour],
-                                  [self.cook_time(held_soup[i]), -1, 0, -1], c_tick)
+            # The target cell after the interact.
+            emptied = pick | serve_soup
+            new_o = jnp.where(drop, h, jnp.where(emptied, NOTHING, jnp.where(pour, SOUP, o)))
+            new_soup = jnp.where(drop, hs, jnp.where(emptied, 0, c_soup + pour * jnp.stack([h == ONION, h == TOMATO])))
+            new_tick = jnp.where(drop & (h == SOUP), self.cook_time(hs),
+                                 jnp.where(drop | emptied, -1, jnp.where(start, 0, c_tick)))
             obj = jnp.where(at, new_o, obj)
             soup = jnp.where(at[:, None], new_soup, soup)
             tick = jnp.where(at, new_tick, tick)
             # The player's hand after the interact.
-            new_h = jnp.select([drop | pour | deliver, pick, take, serve_soup], [NOTHING, o, dispensed, SOUP], h)
-            new_hs = jnp.select([pick, serve_soup, new_h != SOUP], [c_soup, c_soup, jnp.zeros(2, jnp.int32)],
-                                held_soup[i])
-            held = held.at[i].set(new_h)
-            held_soup = held_soup.at[i].set(new_hs)
+            new_h = jnp.where(drop | pour | deliver, NOTHING,
+                              jnp.where(pick, o, jnp.where(take, dispensed, jnp.where(serve_soup, SOUP, h))))
+            new_hs = jnp.where(emptied, c_soup, jnp.where(new_h == SOUP, hs, 0))
+            me = jnp.arange(2) == i
+            held = jnp.where(me, new_h, held)
+            held_soup = jnp.where(me[:, None], new_hs, held_soup)
 
-            sparse[i] = reward
-            shaped[i] = (self._placement_reward * pour + self._dish_reward * (take & (dispensed == DISH) & dish_useful)
-                         + self._soup_reward * serve_soup)
+            sparse.append(jnp.where(deliver, self._delivery_reward(state, hs), 0.0))
+            shaped.append(self._placement_reward * pour + self._soup_reward * serve_soup
+                          + self._dish_reward * (take & (dispensed == DISH) & dish_useful))
             got = jnp.where(pick, o, jnp.where(take, dispensed, jnp.where(serve_soup, SOUP, NOTHING)))
             for name, hit in (("onion_pickup", got == ONION), ("tomato_pickup", got == TOMATO),
                               ("dish_pickup", got == DISH), ("soup_pickup", got == SOUP),
@@ -247,15 +241,14 @@ class Overcooked:
                               ("counter_drop", drop), ("potting_onion", pour & (h == ONION)),
                               ("potting_tomato", pour & (h == TOMATO)), ("cooking_start", start),
                               ("soup_delivery", deliver)):
-                events[name][i] = hit.astype(jnp.int32)
+                events[name].append(hit.astype(jnp.int32))
 
         pos, direction = self._move(state.pos, state.dir, actions)
 
         # Environment effects.
         if self.dynamics == "old":
             tick = jnp.where((obj == SOUP) & (tick < 0) & (soup.sum(-1) == L.MAX_INGREDIENTS), 0, tick)
-        cooking = (obj == SOUP) & (tick >= 0) & (tick < self.cook_time(soup))
-        tick = tick + cooking
+        tick = tick + ((obj == SOUP) & (tick >= 0) & (tick < self.cook_time(soup)))
         timestep = state.timestep + 1
 
         new_state = state.replace(pos=pos, dir=direction, held=held, held_soup=held_soup, obj=obj, soup=soup,
@@ -266,15 +259,14 @@ class Overcooked:
         return new_state, sparse[0] + sparse[1], info
 
     def _delivery_reward(self, state: State, soup: jax.Array) -> jax.Array:
-        o, t = soup[0], soup[1]
-        value = jnp.where(state.all_orders[o, t], self._recipe_value[o, t], 0)
-        return jnp.where(state.bonus_orders[o, t], self.layout.order_bonus * value, value).astype(jnp.float32)
+        recipe = jnp.arange(16) == soup[0] * 4 + soup[1]
+        value = _pick(recipe, self._recipe_value * state.all_orders.reshape(-1))
+        return jnp.where(_pick(recipe, state.bonus_orders.reshape(-1)), self.layout.order_bonus * value, value)
 
     def _move(self, pos, direction, actions):
         is_move = actions < STAY
-        step = self._directions[jnp.where(is_move, actions, 0)] * is_move[:, None]
-        target = pos + step
-        free = self._is_floor[target[:, 1] * self.width + target[:, 0]]
+        target = pos + _direction_vector(actions) * is_move[:, None]
+        free = jnp.any((self.cell(target)[:, None] == jnp.arange(self.num_cells)) & self._is_floor, -1)
         new = jnp.where(free[:, None], target, pos)
         same = jnp.all(new[0] == new[1])
         swap = jnp.all(new[0] == pos[1]) & jnp.all(new[1] == pos[0])
@@ -304,45 +296,35 @@ class Overcooked:
     def lossless_obs(self, state: State) -> jax.Array:
         """[2, W, H, 26] per-player grids, equal to overcooked_ai's `lossless_state_encoding`."""
         n = self.num_cells
-        cells = jnp.arange(n)
+        dtype = self.obs_dtype
         on_grid = state.obj
-        in_pot = self._is_pot & (on_grid == SOUP)
+        is_soup = on_grid == SOUP
+        in_pot = self._is_pot & is_soup
         idle = state.tick < 0
         cooking_or_ready = in_pot & ~idle
-        loose_soup = (on_grid == SOUP) & ~self._is_pot  # soups on counters count as done
-        player_at = cells[None, :] == (state.pos[:, 1] * self.width + state.pos[:, 0])[:, None]  # [2, N]
-        held_soup = (player_at * (state.held == SOUP)[:, None])  # [2, N]
-        held_soup_ingredients = jnp.einsum("pn,pk->nk", held_soup, state.held_soup)
-
-        def held_count(kind):
-            return jnp.sum(player_at & (state.held == kind)[:, None], 0)
-
-        soup_ingredients = state.soup * (on_grid == SOUP)[:, None]
+        player_at = jnp.arange(n)[None, :] == self.cell(state.pos)[:, None]  # [2, N]
+        holding = lambda kind: jnp.any(player_at & (state.held == kind)[:, None], 0)
+        held_soup = player_at & (state.held == SOUP)[:, None]
+        # Soups outside pots (on counters, in hands) count as done, with their ingredients in channels 18-19.
+        done_soup = (is_soup & ~self._is_pot) | jnp.any(held_soup, 0)
+        ingredients = state.soup * is_soup[:, None] + jnp.sum(held_soup[:, :, None] * state.held_soup[:, None], 0)
         cook_left = self.cook_time(state.soup) - state.tick
-        layers = jnp.stack([
-            soup_ingredients[:, 0] * (in_pot & idle),
-            soup_ingredients[:, 1] * (in_pot & idle),
-            soup_ingredients[:, 0] * (cooking_or_ready | loose_soup) + held_soup_ingredients[:, 0],
-            soup_ingredients[:, 1] * (cooking_or_ready | loose_soup) + held_soup_ingredients[:, 1],
-            cook_left * cooking_or_ready,
-            (cooking_or_ready & (cook_left <= 0)) | loose_soup | (held_soup.sum(0) > 0),
-            (on_grid == DISH) + held_count(DISH),
-            (on_grid == ONION) + held_count(ONION),
-            (on_grid == TOMATO) + held_count(TOMATO),
-            jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,)),
-        ], -1).astype(self.obs_dtype)
-        shared = jnp.concatenate([self._static_channels.astype(self.obs_dtype),
-                                  layers.reshape(self.height, self.width, -1).transpose(1, 0, 2)], -1)
-
-        orient = player_at[:, :, None] & (jnp.arange(4)[None, None, :] == state.dir[:, None, None])  # [2, N, 4]
-        per_player = jnp.concatenate([player_at[:, :, None], orient], -1).astype(self.obs_dtype)  # [2, N, 5]
-        per_player = per_player.reshape(2, self.height, self.width, 5).transpose(0, 2, 1, 3)  # [2, W, H, 5]
-
-        def view(me):
-            own, other = per_player[me], per_player[1 - me]
-            return jnp.concatenate([own[..., :1], other[..., :1], own[..., 1:], other[..., 1:], shared], -1)
-
-        return jnp.stack([view(0), view(1)])
+        shared = jnp.concatenate([
+            self._static_channels,
+            (ingredients * (in_pot & idle)[:, None]).astype(dtype),
+            (ingredients * (cooking_or_ready | done_soup)[:, None]).astype(dtype),
+            jnp.stack([cook_left * cooking_or_ready,
+                       (cooking_or_ready & (cook_left <= 0)) | done_soup,
+                       (on_grid == DISH) | holding(DISH),
+                       (on_grid == ONION) | holding(ONION),
+                       (on_grid == TOMATO) | holding(TOMATO),
+                       jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,))], -1).astype(dtype),
+        ], -1)  # [N, 16]
+        facing = player_at[:, :, None] & (jnp.arange(4) == state.dir[:, None, None])  # [2, N, 4]
+        players = jnp.concatenate([player_at[:, :, None], facing], -1).astype(dtype)  # [2, N, 5]
+        views = [jnp.concatenate([players[me, :, :1], players[1 - me, :, :1], players[me, :, 1:],
+                                  players[1 - me, :, 1:], shared], -1) for me in (0, 1)]
+        return jnp.stack(views).reshape(2, self.width, self.height, LOSSLESS_CHANNELS)
 
     def featurized_obs(self, state: State) -> jax.Array:
         """[2, 96] float32 per-player features, equal to overcooked_ai's `featurize_state` (NO_COUNTERS_PARAMS)."""
@@ -350,41 +332,73 @@ class Overcooked:
         idle = state.tick < 0
         cook_time = self.cook_time(state.soup)
         ready = in_pot & ~idle & (state.tick >= cook_time)
-        cooking = in_pot & ~idle & ~ready
         full = in_pot & (~idle | (state.soup.sum(-1) >= L.MAX_INGREDIENTS))
         cook_left = jnp.where(in_pot & ~idle, jnp.maximum(0, cook_time - state.tick), 0)
-        pot_info = jnp.stack([jnp.ones_like(in_pot), ~in_pot, full, cooking, ready],
-                             -1).astype(jnp.float32)  # [N, 5]
-        pot_info = jnp.concatenate([pot_info, (state.soup * in_pot[:, None]).astype(jnp.float32),
-                                    cook_left[:, None].astype(jnp.float32)], -1)  # [N, 8]
+        pot_info = jnp.concatenate([  # [N, 8]: exists, empty, full, cooking, ready, onions, tomatoes, time left
+            jnp.stack([jnp.ones_like(in_pot), ~in_pot, full, in_pot & ~idle & ~ready, ready], -1),
+            state.soup * in_pot[:, None], cook_left[:, None]], -1).astype(jnp.float32)
+        cells = jnp.arange(self.num_cells)
 
         def block(p):
             xy = state.pos[p]
-            cell = xy[1] * self.width + xy[0]
-            closest = self._closest[cell, state.dir[p]]  # [6] cells or -1
-            found = closest >= 0
-            target = jnp.stack([closest % self.width, closest // self.width], -1)
-            deltas = jnp.where(found[:, None], target - xy[None, :], 0).astype(jnp.float32)  # [6, 2]
+            here = cells == self.cell(xy)
+            facing = jnp.arange(4) == state.dir[p]
+            closest = _pick(facing[:, None], _pick(here[:, None, None], self._closest)).reshape(6, 2)  # or -1
+            found = closest[:, 0] >= 0
+            deltas = jnp.where(found[:, None], closest - xy, 0).astype(jnp.float32)  # [6, 2]
             h = state.held[p]
-            holding = lambda kind: (h == kind).astype(jnp.float32)
-            delta = lambda j, kind=None: deltas[j] * (1.0 if kind is None else 1.0 - holding(kind))
-            zero2 = jnp.zeros(2, jnp.float32)
-            soup_counts = state.held_soup[p].astype(jnp.float32) * holding(SOUP)
+            not_holding = lambda kind: (h != kind).astype(jnp.float32)
+            soup_counts = state.held_soup[p].astype(jnp.float32) * (h == SOUP)
 
             def pot(j):
-                info = pot_info[jnp.maximum(closest[4 + j], 0)]
+                at = cells == self.cell(closest[4 + j])
+                info = _pick(at[:, None], pot_info)
                 return jnp.where(found[4 + j], jnp.concatenate([info, deltas[4 + j]]), 0.0)
 
+            zero2 = jnp.zeros(2, jnp.float32)
             return jnp.concatenate([
                 jax.nn.one_hot(state.dir[p], 4),
-                jnp.stack([holding(ONION), holding(SOUP), holding(DISH), holding(TOMATO)]),
-                delta(0, ONION), delta(1, TOMATO), delta(2, DISH),
+                jnp.stack([h == ONION, h == SOUP, h == DISH, h == TOMATO]).astype(jnp.float32),
+                deltas[0] * not_holding(ONION), deltas[1] * not_holding(TOMATO), deltas[2] * not_holding(DISH),
                 zero2, soup_counts,  # soups lie only on counters, which the planner never targets
-                delta(3), zero2,     # serving cell; the closest empty counter is never found either
-                pot(0), pot(1), self._walls[cell]])
+                deltas[3], zero2,    # serving cell; the closest empty counter is never found either
+                pot(0), pot(1), _pick(here[:, None], self._walls)])
 
         blocks = [block(0), block(1)]
         rel = (state.pos[1] - state.pos[0]).astype(jnp.float32)
         own_pos = state.pos.astype(jnp.float32)
         return jnp.stack([jnp.concatenate([blocks[0], blocks[1], rel, own_pos[0]]),
                           jnp.concatenate([blocks[1], blocks[0], -rel, own_pos[1]])])
+
+
+def _direction_vector(direction: jax.Array) -> jax.Array:
+    """(dx, dy) of direction indices N, S, E, W (any other index gives (0, 0))."""
+    return jnp.stack([(direction == EAST).astype(jnp.int32) - (direction == WEST),
+                      (direction == SOUTH).astype(jnp.int32) - (direction == NORTH)], -1)
+
+
+def _pick(mask: jax.Array, values: jax.Array) -> jax.Array:
+    """values[i] for the one True entry of mask, as a masked sum: cheaper than a gather once vmapped."""
+    return jnp.sum(jnp.where(mask, values, jnp.zeros_like(values)), 0)
+
+
+def _recipe_table_fn(table: np.ndarray):
+    """A jittable f(onions, tomatoes) -> table[onions, tomatoes] for a recipe table, as cheap as the table
+    allows: a constant, a linear function of the counts, or a constant plus a few exceptions."""
+    recipes = L.RECIPES
+    values = np.array([table[o, t] for o, t in recipes])
+    if np.all(values == values[0]):
+        constant = int(values[0])
+        return lambda o, t: jnp.full(jnp.shape(o), constant, jnp.int32)
+    a, b = int(table[1, 0]), int(table[0, 1])
+    if all(table[o, t] == a * o + b * t for o, t in recipes):
+        return lambda o, t: (a * o + b * t).astype(jnp.int32)
+    common = int(np.bincount(values).argmax())
+    exceptions = [(o, t, int(table[o, t]) - common) for o, t in recipes if table[o, t] != common]
+
+    def lookup(o, t):
+        out = jnp.full(jnp.shape(o), common, jnp.int32)
+        for eo, et, delta in exceptions:
+            out = out + delta * ((o == eo) & (t == et))
+        return out
+    return lookup

@@ -9,6 +9,7 @@ the featurized observation) is computed here once, in numpy.
 from __future__ import annotations
 
 import ast
+import re
 import dataclasses
 import itertools
 from collections import deque
@@ -56,14 +57,19 @@ class Layout:
     source: str
     grid: tuple[str, ...]              # rows with the player digits replaced by floor
     terrain: np.ndarray                # int32[H, W] terrain codes
-    start_positions: np.ndarray        # int32[2, 2] (x, y) of players 1 and 2
+    start_positions: np.ndarray        # int32[players, 2] (x, y) of players 1, 2, ...
     all_orders: np.ndarray             # bool[4, 4] recipes that are orders
     bonus_orders: np.ndarray           # bool[4, 4] recipes worth order_bonus x their value
     recipe_value: np.ndarray           # int32[4, 4] base value of each recipe
     recipe_time: np.ndarray            # int32[4, 4] cook time of each recipe
-    order_bonus: int
+    order_bonus: float
     shaping: dict
     start_state: dict | None           # an OvercookedState.to_dict() the layout starts from, if it sets one
+    spec: dict                         # the file's dict, as read
+
+    @property
+    def num_players(self) -> int:
+        return len(self.start_positions)
 
     @property
     def width(self) -> int:
@@ -77,12 +83,6 @@ class Layout:
         """(x, y) of every cell with this terrain code, in overcooked_ai's order (row by row)."""
         ys, xs = np.nonzero(self.terrain == code)
         return [(int(x), int(y)) for y, x in zip(ys, xs)]
-
-    @property
-    def delivery_value(self) -> np.ndarray:
-        """int32[4, 4]: the sparse reward for delivering each recipe under the layout's fixed orders."""
-        value = np.where(self.all_orders, self.recipe_value, 0)
-        return np.where(self.bonus_orders, self.order_bonus * value, value).astype(np.int32)
 
     def __repr__(self) -> str:
         return f"Layout({self.name!r}, {self.width}x{self.height})"
@@ -115,7 +115,8 @@ def parse_layout(text: str, name: str = "custom", source: str = "<string>") -> L
         raise LayoutError(f"{source}: {problem}")
 
     try:
-        spec = ast.literal_eval(text)
+        # order_bonus may be written float('inf') (tutorial_3); everything else is a plain literal
+        spec = ast.literal_eval(re.sub(r"float\(\s*['\"]inf['\"]\s*\)", "1e999", text))
     except (SyntaxError, ValueError) as err:
         fail(f"not a Python dict literal ({err.__class__.__name__}: {err})")
     if not isinstance(spec, dict):
@@ -136,15 +137,15 @@ def parse_layout(text: str, name: str = "custom", source: str = "<string>") -> L
     for y, row in enumerate(rows):
         for x, char in enumerate(row):
             if char.isdigit():
-                if char in starts or int(char) in starts:
+                if int(char) in starts:
                     fail(f"player {char} appears twice in the grid")
                 starts[int(char)] = (x, y)
                 char = " "
             if char not in TERRAIN_CHARS:
                 fail(f"unknown grid character {char!r} at (x={x}, y={y}); allowed: X P O T D S, space, 1, 2")
             terrain[y, x] = TERRAIN_CHARS[char]
-    if sorted(starts) != [1, 2]:
-        fail(f"the grid must place exactly players 1 and 2 (found {sorted(starts) or 'none'})")
+    if not starts or sorted(starts) != list(range(1, len(starts) + 1)):
+        fail(f"the grid must number its players 1, 2, ... (found {sorted(starts) or 'none'})")
     height, width = terrain.shape
     for y, x in zip(*np.nonzero(terrain == FLOOR)):
         if x in (0, width - 1) or y in (0, height - 1):
@@ -186,9 +187,10 @@ def parse_layout(text: str, name: str = "custom", source: str = "<string>") -> L
     if start_state is not None and not isinstance(start_state, dict):
         fail("'start_state' must be a state dict")
     return Layout(name=name, source=source, grid=tuple("".join(" " if c.isdigit() else c for c in r) for r in rows),
-                  terrain=terrain, start_positions=np.array([starts[1], starts[2]], dtype=np.int32),
+                  terrain=terrain, start_positions=np.array([starts[k] for k in sorted(starts)], dtype=np.int32),
                   all_orders=all_orders, bonus_orders=bonus_orders, recipe_value=value, recipe_time=time,
-                  order_bonus=int(spec.get("order_bonus", 2)), shaping=dict(shaping), start_state=start_state)
+                  order_bonus=spec.get("order_bonus", 2), shaping=dict(shaping), start_state=start_state,
+                  spec=spec)
 
 
 def _recipe_tables(spec: dict, orders: list, fail) -> tuple[np.ndarray, np.ndarray]:
@@ -242,7 +244,7 @@ def planner_tables(layout: Layout) -> dict[str, np.ndarray]:
     dispenser, serving cell and pots. The cost is a shortest path over (position, orientation) states, ties go
     to the first feature in row-major order, and counters are never valid goals, so every answer depends only
     on the layout and on the player's position and orientation: it is a table lookup in the jitted code.
-    Returns int32 tables over cells y*W+x and 4 orientations holding a cell index, or -1 for none.
+    Returns int32[H, W, 4, 2] tables, indexed [y, x, orientation], of the chosen cell's (x, y), or -1.
     """
     height, width = layout.terrain.shape
     n = height * width
@@ -284,13 +286,17 @@ def planner_tables(layout: Layout) -> dict[str, np.ndarray]:
         out[ok] = flat[best[ok]]
         return out
 
-    tables = {name: closest(layout.cells(code)).reshape(n, 4)
+    def as_xy(cell_table):
+        xy = np.stack([cell_table % width, cell_table // width], -1)
+        return np.where(cell_table[:, None] >= 0, xy, -1).reshape(height, width, 4, 2).astype(np.int32)
+
+    tables = {name: as_xy(closest(layout.cells(code)))
               for name, code in (("onion", ONION_DISPENSER), ("tomato", TOMATO_DISPENSER),
                                  ("dish", DISH_DISPENSER), ("serving", SERVING))}
     pots = layout.cells(POT)
     first = closest(pots)
-    tables["pot0"] = first.reshape(n, 4)
-    tables["pot1"] = closest(pots, exclude=first).reshape(n, 4)
+    tables["pot0"] = as_xy(first)
+    tables["pot1"] = as_xy(closest(pots, exclude=first))
     return tables
 
 

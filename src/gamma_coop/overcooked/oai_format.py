@@ -43,7 +43,7 @@ def state_from_oai_dict(env: "E.Overcooked", d: dict) -> E.State:
 def numpy_state_from_oai_dict(env: "E.Overcooked", d: dict) -> dict[str, np.ndarray]:
     """The fields of `state_from_oai_dict` as numpy arrays (cheap to build in bulk)."""
     layout = env.layout
-    width, n = env.width, env.num_cells
+    n = env.num_cells
     try:
         players = d["players"]
         if len(players) != 2:
@@ -67,7 +67,7 @@ def numpy_state_from_oai_dict(env: "E.Overcooked", d: dict) -> dict[str, np.ndar
             x, y = o["position"]
             if not (0 <= x < env.width and 0 <= y < env.height) or layout.terrain[y, x] == L.FLOOR:
                 raise StateFormatError(f"object {o['name']} at {(x, y)} is not on a counter or pot")
-            c = y * width + x
+            c = x * env.height + y
             obj[c] = _OBJECT_CODE[o["name"]]
             if o["name"] == "soup":
                 onions, tomatoes, tick[c] = _soup_from_dict(o, layout.recipe_time)
@@ -142,7 +142,7 @@ def state_to_oai_dict(env: "E.Overcooked", state: E.State) -> dict:
                         "held_object": held})
     objects = []
     for c in np.nonzero(s["obj"])[0]:
-        position = (int(c % env.width), int(c // env.width))
+        position = (int(c // env.height), int(c % env.height))
         code = int(s["obj"][c])
         if code == E.SOUP:
             o, t = (int(v) for v in s["soup"][c])

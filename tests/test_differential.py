@@ -1,0 +1,90 @@
+"""Differential tests: our env against overcooked-ai 1.1.0, step by step, on every layout it ships."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gamma_coop.overcooked import Overcooked, layout_names
+from gamma_coop.overcooked.layouts import PAPER_LAYOUTS, load_layout
+
+oracle = pytest.importorskip("oracle")
+
+TWO_PLAYER = [n for n in layout_names() if load_layout(n).num_players == 2]
+STEPS = 10_000
+EPISODE = 400
+# Interact-heavy random actions make pickups, drops, pots and collisions frequent.
+ACTION_P = np.array([0.14, 0.14, 0.14, 0.14, 0.08, 0.36])
+SHARED_EVENTS = ("onion_pickup", "dish_pickup", "soup_pickup", "onion_drop", "tomato_drop", "dish_drop",
+                 "soup_drop", "potting_onion", "potting_tomato", "soup_delivery")
+
+
+def _our_rollouts(env, seed, episodes):
+    """Start states (half standard, half random) and per-step results of our jitted env."""
+    random_env = Overcooked(env.layout, env.dynamics, env.horizon, random_start_pos=True, random_object_prob=0.5)
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    starts = [env.reset(k) if e % 2 == 0 else random_env.reset(k) for e, k in enumerate(keys)]
+    rng = np.random.default_rng(seed)
+    actions = rng.choice(6, size=(episodes, EPISODE, 2), p=ACTION_P).astype(np.int32)
+
+    @jax.jit
+    def run(start, acts):
+        def body(state, a):
+            lossless, featurized = env.lossless_obs(state), env.featurized_obs(state)
+            state, reward, info = env.step(None, state, a)
+            return state, (state, reward, info, lossless, featurized)
+        return jax.lax.scan(body, start, acts)[1]
+
+    return starts, actions, [jax.tree.map(np.asarray, run(s, a)) for s, a in zip(starts, actions)]
+
+
+def _check_layout(name, dynamics, steps=STEPS, seed=0):
+    env = Overcooked(name, dynamics=dynamics, horizon=EPISODE)
+    mdp = oracle.oracle_mdp(env)
+    planner = oracle.oracle_planner(mdp)
+    episodes = -(-steps // EPISODE)
+    starts, actions, results = _our_rollouts(env, seed, episodes)
+    counts = {k: 0 for k in SHARED_EVENTS + ("sparse", "shaped")}
+    for e in range(episodes):
+        state = oracle.to_oracle_state(env, starts[e])
+        next_states, rewards, infos, lossless, featurized = results[e]
+        for t in range(EPISODE):
+            where = f"{name}/{dynamics} episode {e} step {t}"
+            ours_lossless = np.asarray(mdp.lossless_state_encoding(state, horizon=EPISODE))
+            np.testing.assert_array_equal(lossless[t], ours_lossless, err_msg=f"lossless obs, {where}")
+            np.testing.assert_array_equal(featurized[t], np.asarray(mdp.featurize_state(state, planner)),
+                                          err_msg=f"featurized obs, {where}")
+            joint = [oracle.oai_mdp.Action.INDEX_TO_ACTION[a] for a in actions[e, t]]
+            state, oinfo = mdp.get_state_transition(state, joint)
+            ours = jax.tree.map(lambda a: a[t], next_states)
+            assert oracle.canonical(env.to_oai_dict(ours)) == oracle.canonical(state.to_dict()), where
+            assert rewards[t] == sum(oinfo["sparse_reward_by_agent"]), where
+            np.testing.assert_array_equal(infos["shaped_reward"][t], oinfo["shaped_reward_by_agent"], where)
+            for k in SHARED_EVENTS:
+                np.testing.assert_array_equal(infos["events"][k][t], oinfo["event_infos"][k], f"{k}, {where}")
+                counts[k] += int(infos["events"][k][t].sum())
+            tomato_from_counter = infos["events"]["tomato_pickup"][t] & infos["events"]["counter_pickup"][t]
+            np.testing.assert_array_equal(tomato_from_counter, oinfo["event_infos"]["tomato_pickup"], where)
+            counts["sparse"] += rewards[t] > 0
+            counts["shaped"] += int(np.sum(infos["shaped_reward"][t] > 0))
+    return counts
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", TWO_PLAYER)
+def test_new_dynamics_against_overcooked_ai(name):
+    counts = _check_layout(name, "new")
+    assert counts["shaped"] > 0 or name in ("you_shall_not_pass",), counts
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in PAPER_LAYOUTS])
+def test_old_dynamics_against_overcooked_ai(name):
+    counts = _check_layout(name, "old")
+    assert counts["potting_onion"] > 0 and counts["dish_pickup"] > 0, counts
+
+
+@pytest.mark.parametrize("name,dynamics", [("cramped_room", "new"), ("cramped_room", "old"),
+                                           ("counter_circuit", "new"), ("bonus_order_test", "new")])
+def test_short_differential(name, dynamics):
+    _check_layout(name, dynamics, steps=800, seed=1)

@@ -1,0 +1,70 @@
+import pytest
+
+from gamma_coop.overcooked import LayoutError, Overcooked, layout_names, load_layout
+from gamma_coop.overcooked.layouts import PAPER_LAYOUTS
+
+
+def test_every_shipped_layout_loads():
+    names = layout_names()
+    assert len(names) == 46 and "multi_strategy_counter" in names  # 45 of overcooked-ai 1.1.0 + ours
+    for name in names:
+        layout = load_layout(name)
+        if layout.num_players == 2:
+            Overcooked(layout)
+
+
+def test_aliases_and_paper_layouts():
+    assert load_layout("random0").name == "forced_coordination"
+    assert load_layout("random3").name == "counter_circuit_o_1order"
+    for name in PAPER_LAYOUTS:
+        assert Overcooked(name).dynamics == "old"
+    assert Overcooked("counter_circuit").dynamics == "new"
+
+
+def test_multi_strategy_counter():
+    layout = load_layout("multi_strategy_counter")
+    assert layout.grid == ("XXPPXX", "X    X", "D XX S", "X    X", "XXOTXX")
+    assert layout.all_orders[3, 0] and layout.all_orders[0, 3] and layout.all_orders.sum() == 2
+    assert layout.start_positions.tolist() == [[3, 3], [2, 1]]
+
+
+def test_recipe_tables_follow_overcooked_ai():
+    layout = load_layout("counter_circuit")  # onion 21 / tomato 13 value, 15 / 7 time
+    assert layout.recipe_value[1, 2] == 21 + 26 and layout.recipe_time[2, 1] == 37
+    assert layout.bonus_orders[1, 1] and layout.order_bonus == 2
+
+
+def test_layout_by_path(tmp_path):
+    path = tmp_path / "mine.layout"
+    path.write_text('{"grid": """XXPXX\n O1 2D\n XXSXX"""}'.replace(" O1 2D", "O1 2D"))
+    layout = load_layout(path)
+    assert layout.name == "mine" and layout.width == 5 and Overcooked(path.__str__()).dynamics == "new"
+
+
+@pytest.mark.parametrize("text,problem", [
+    ("{'grid': 'XXX'", "not a Python dict literal"),
+    ("[1, 2]", "one dict literal"),
+    ("{'gird': 'X'}", "unknown keys"),
+    ("{'grid': 'XPX\\nO1 2\\nXXX'}", "different lengths"),
+    ("{'grid': 'XPXX\\nO1QD\\nXXXX'}", "unknown grid character 'Q'"),
+    ("{'grid': 'XPXX\\nO3 D\\nXXXX'}", "players 1, 2"),
+    ("{'grid': 'XPXXX\\n1X2 D\\nXXXXX'}", "edge"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXXXXX', 'start_all_orders': [{'ingredients': ['fish']}]}", "recipe"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXXXXX', 'onion_value': 3}", "together"),
+])
+def test_malformed_layout_names_file_and_problem(tmp_path, text, problem):
+    path = tmp_path / "bad.layout"
+    path.write_text(text)
+    with pytest.raises(LayoutError) as err:
+        load_layout(path)
+    assert str(path) in str(err.value) and problem in str(err.value)
+
+
+def test_the_game_is_for_two_players():
+    with pytest.raises(ValueError, match="cramped_room_single' has 1 players; this game is for two"):
+        Overcooked("cramped_room_single")
+
+
+def test_unknown_layout_name():
+    with pytest.raises(LayoutError, match="unknown layout 'nowhere'"):
+        load_layout("nowhere")
