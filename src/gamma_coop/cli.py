@@ -20,8 +20,8 @@ bench_app = typer.Typer(help="Benchmarks, printed beside their anchors in the sa
 app.add_typer(data_app, name="data")
 app.add_typer(bench_app, name="bench")
 
-console = Console()
-err_console = Console(stderr=True)
+console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
+err_console = Console(stderr=True, soft_wrap=True)
 
 
 def _fail(message: str) -> None:
@@ -195,9 +195,9 @@ def bench_env(layouts: str = typer.Option("cramped_room,counter_circuit_o_1order
         records = env_speed.run_benchmark(layout_list, batch_list, steps=steps, repeats=repeats,
                                           modes=mode_list, on_record=lambda r: progress.advance(task))
     by_key = {(r.impl, r.layout, r.batch, r.mode): r for r in records}
-    table = Table("layout", "mode", "batch", "gamma steps/s", "jaxmarl steps/s", "gamma/jaxmarl",
-                  "overcooked_ai steps/s", "gamma/overcooked_ai", "compile s (gamma/jaxmarl)",
-                  title=f"env steps per second ({steps}-step scans, best of {repeats})")
+    table = Table("layout", "mode", "batch", "gamma", "jaxmarl", "gamma/jaxmarl", "overcooked_ai",
+                  "gamma/overcooked_ai", "compile s gamma/jaxmarl",
+                  title=f"env steps per second ({steps}-step scans, best of {repeats}; overcooked_ai: batch 1)")
     for layout_name in layout_list:
         oai = by_key.get(("overcooked_ai", layout_name, 1, "obs"))
         for mode in mode_list:

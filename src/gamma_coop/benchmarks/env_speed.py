@@ -62,9 +62,13 @@ def _summary(carry):
 
 
 def _jaxmarl_program(layout: str, batch: int, steps: int, with_obs: bool, horizon: int):
+    import warnings
+
     from jaxmarl.environments.overcooked import Overcooked as JaxMARLOvercooked
     from jaxmarl.environments.overcooked import overcooked_layouts
-    env = JaxMARLOvercooked(layout=overcooked_layouts[JAXMARL_LAYOUT[layout]], max_steps=horizon)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # "OvercookedV2 is now released"
+        env = JaxMARLOvercooked(layout=overcooked_layouts[JAXMARL_LAYOUT[layout]], max_steps=horizon)
     step = jax.vmap(env.step)
 
     def run(key):
@@ -120,8 +124,11 @@ def time_overcooked_ai(layout: str, steps: int, horizon: int) -> float:
 
 
 def jaxmarl_available() -> bool:
+    import contextlib
+    import io
     try:
-        import jaxmarl.environments.overcooked  # noqa: F401
+        with contextlib.redirect_stdout(io.StringIO()):  # jaxmarl prints about its optional submodules
+            import jaxmarl.environments.overcooked  # noqa: F401
         return True
     except Exception:  # any import failure means the optional extra is not usable
         return False

@@ -307,19 +307,20 @@ class Overcooked:
         held_soup = player_at & (state.held == SOUP)[:, None]
         # Soups outside pots (on counters, in hands) count as done, with their ingredients in channels 18-19.
         done_soup = (is_soup & ~self._is_pot) | jnp.any(held_soup, 0)
-        ingredients = state.soup * is_soup[:, None] + jnp.sum(held_soup[:, :, None] * state.held_soup[:, None], 0)
+        onions = state.soup[:, 0] * is_soup + jnp.sum(held_soup * state.held_soup[:, :1], 0)
+        tomatoes = state.soup[:, 1] * is_soup + jnp.sum(held_soup * state.held_soup[:, 1:], 0)
         cook_left = self.cook_time(state.soup) - state.tick
-        shared = jnp.concatenate([
-            self._static_channels,
-            (ingredients * (in_pot & idle)[:, None]).astype(dtype),
-            (ingredients * (cooking_or_ready | done_soup)[:, None]).astype(dtype),
-            jnp.stack([cook_left * cooking_or_ready,
-                       (cooking_or_ready & (cook_left <= 0)) | done_soup,
-                       (on_grid == DISH) | holding(DISH),
-                       (on_grid == ONION) | holding(ONION),
-                       (on_grid == TOMATO) | holding(TOMATO),
-                       jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,))], -1).astype(dtype),
-        ], -1)  # [N, 16]
+        pot_idle = in_pot & idle
+        shown = cooking_or_ready | done_soup
+        # One stack of [N] vectors, cast once: far faster on XLA:CPU than concatenating [N, k] pieces.
+        layers = jnp.stack([onions * pot_idle, tomatoes * pot_idle, onions * shown, tomatoes * shown,
+                            cook_left * cooking_or_ready,
+                            (cooking_or_ready & (cook_left <= 0)) | done_soup,
+                            (on_grid == DISH) | holding(DISH),
+                            (on_grid == ONION) | holding(ONION),
+                            (on_grid == TOMATO) | holding(TOMATO),
+                            jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,))], -1)
+        shared = jnp.concatenate([self._static_channels, layers.astype(dtype)], -1)  # [N, 16]
         facing = player_at[:, :, None] & (jnp.arange(4) == state.dir[:, None, None])  # [2, N, 4]
         players = jnp.concatenate([player_at[:, :, None], facing], -1).astype(dtype)  # [2, N, 5]
         views = [jnp.concatenate([players[me, :, :1], players[1 - me, :, :1], players[me, :, 1:],
