@@ -78,12 +78,17 @@ def parse_joint_action(text: str) -> tuple[int, int]:
 
 
 def load_human_trials(split: str, path: str | Path | None = None) -> list[HumanTrial]:
-    """All trials of one split, rows in game order."""
-    import pandas as pd
-
+    """All trials of one split, rows in game order (parsed once per process; treat them as read-only)."""
     if split not in SPLITS:
         raise ValueError(f"split must be one of {SPLITS}, not {split!r}")
     path = Path(path) if path else human_data_dir() / f"clean_{split}_trials.pickle"
+    return list(_load_human_trials(split, path.resolve(), path.stat().st_mtime_ns))
+
+
+@functools.lru_cache(maxsize=4)
+def _load_human_trials(split: str, path: Path, mtime_ns: int) -> tuple[HumanTrial, ...]:
+    import pandas as pd
+
     frame = pd.read_pickle(path)
     missing = {"layout_name", "workerid_num", "state", "next_state", "joint_action", "reward"} - set(frame.columns)
     if missing:
@@ -106,7 +111,7 @@ def load_human_trials(split: str, path: str | Path | None = None) -> list[HumanT
                                  worker=int(worker), split=split, states=states, next_states=next_states,
                                  actions=np.array(actions, np.int8).reshape(-1, 2),
                                  rewards=np.array(rewards, np.float32) * 4))  # the data pays 5 per soup
-    return trials
+    return tuple(trials)
 
 
 def trial_to_trajectory(trial: HumanTrial, env: Overcooked):
