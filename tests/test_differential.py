@@ -1,7 +1,6 @@
 """Differential tests: our env against overcooked-ai 1.1.0, step by step, on every layout it ships."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

@@ -1,8 +1,9 @@
 """Overcooked in JAX, step for step the game of overcooked_ai 1.1.0 (`overcooked_mdp.py`).
 
 The state is a pytree of fixed-shape arrays, so `reset`, `step` and both observation encodings jit and vmap.
-Cells are indexed `y * W + x`. Objects that lie on the grid (on counters, or soups in pots) are stored per cell;
-a held object is stored with its player. A soup is a pair (onions, tomatoes) and a cooking tick (-1 = idle).
+Cells are indexed column by column, `x * H + y` (`env.cell`). Objects that lie on the grid (on counters, or soups
+in pots) are stored per cell; a held object is stored with its player. A soup is a pair (onions, tomatoes) and a
+cooking tick (-1 = idle).
 
 One step, as in overcooked_ai: (1) INTERACTs, player 0 then player 1, the second seeing the first's result;
 the pot states used for the dish-pickup shaping are taken once before both. (2) Movement with collisions.
