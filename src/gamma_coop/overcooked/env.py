@@ -304,24 +304,27 @@ class Overcooked:
         idle = state.tick < 0
         cooking_or_ready = in_pot & ~idle
         player_at = jnp.arange(n)[None, :] == self.cell(state.pos)[:, None]  # [2, N]
-        holding = lambda kind: jnp.any(player_at & (state.held == kind)[:, None], 0)
-        held_soup = player_at & (state.held == SOUP)[:, None]
+        # Two players, written out: reductions over the player axis would split XLA's fusions.
+        at0, at1 = player_at[0], player_at[1]
+        holding = lambda kind: (at0 & (state.held[0] == kind)) | (at1 & (state.held[1] == kind))
+        soup0, soup1 = at0 & (state.held[0] == SOUP), at1 & (state.held[1] == SOUP)
         # Soups outside pots (on counters, in hands) count as done, with their ingredients in channels 18-19.
-        done_soup = (is_soup & ~self._is_pot) | jnp.any(held_soup, 0)
-        onions = state.soup[:, 0] * is_soup + jnp.sum(held_soup * state.held_soup[:, :1], 0)
-        tomatoes = state.soup[:, 1] * is_soup + jnp.sum(held_soup * state.held_soup[:, 1:], 0)
+        done_soup = (is_soup & ~self._is_pot) | soup0 | soup1
+        onions = state.soup[:, 0] * is_soup + soup0 * state.held_soup[0, 0] + soup1 * state.held_soup[1, 0]
+        tomatoes = state.soup[:, 1] * is_soup + soup0 * state.held_soup[0, 1] + soup1 * state.held_soup[1, 1]
         cook_left = self.cook_time(state.soup) - state.tick
         pot_idle = in_pot & idle
         shown = cooking_or_ready | done_soup
-        # One stack of [N] vectors, cast once: far faster on XLA:CPU than concatenating [N, k] pieces.
-        layers = jnp.stack([onions * pot_idle, tomatoes * pot_idle, onions * shown, tomatoes * shown,
-                            cook_left * cooking_or_ready,
-                            (cooking_or_ready & (cook_left <= 0)) | done_soup,
-                            (on_grid == DISH) | holding(DISH),
-                            (on_grid == ONION) | holding(ONION),
-                            (on_grid == TOMATO) | holding(TOMATO),
-                            jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,))], -1)
-        shared = jnp.concatenate([self._static_channels, layers.astype(dtype)], -1)  # [N, 16]
+        # One stack of [N] uint8 vectors: on XLA:CPU far cheaper than concatenating wider or int32 pieces.
+        layers = jnp.stack([x.astype(dtype) for x in (
+            onions * pot_idle, tomatoes * pot_idle, onions * shown, tomatoes * shown,
+            cook_left * cooking_or_ready,
+            (cooking_or_ready & (cook_left <= 0)) | done_soup,
+            (on_grid == DISH) | holding(DISH),
+            (on_grid == ONION) | holding(ONION),
+            (on_grid == TOMATO) | holding(TOMATO),
+            jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,)))], -1)
+        shared = jnp.concatenate([self._static_channels, layers], -1)  # [N, 16]
         facing = player_at[:, :, None] & (jnp.arange(4) == state.dir[:, None, None])  # [2, N, 4]
         players = jnp.concatenate([player_at[:, :, None], facing], -1).astype(dtype)  # [2, N, 5]
         views = [jnp.concatenate([players[me, :, :1], players[1 - me, :, :1], players[me, :, 1:],
