@@ -326,10 +326,11 @@ class Overcooked:
             jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,)))], -1)
         shared = jnp.concatenate([self._static_channels, layers], -1)  # [N, 16]
         facing = player_at[:, :, None] & (jnp.arange(4) == state.dir[:, None, None])  # [2, N, 4]
-        players = jnp.concatenate([player_at[:, :, None], facing], -1).astype(dtype)  # [2, N, 5]
-        views = [jnp.concatenate([players[me, :, :1], players[1 - me, :, :1], players[me, :, 1:],
-                                  players[1 - me, :, 1:], shared], -1) for me in (0, 1)]
-        return jnp.stack(views).reshape(2, self.width, self.height, LOSSLESS_CHANNELS)
+        mine = jnp.concatenate([player_at[:, :, None], facing], -1).astype(dtype)  # [2, N, 5] for each viewer
+        theirs = mine[::-1]
+        views = jnp.concatenate([mine[..., :1], theirs[..., :1], mine[..., 1:], theirs[..., 1:],
+                                 jnp.broadcast_to(shared, (2, n, 16))], -1)
+        return views.reshape(2, self.width, self.height, LOSSLESS_CHANNELS)
 
     def featurized_obs(self, state: State) -> jax.Array:
         """[2, 96] float32 per-player features, equal to overcooked_ai's `featurize_state` (NO_COUNTERS_PARAMS)."""
