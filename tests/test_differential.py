@@ -49,8 +49,8 @@ def _check_layout(name, dynamics, steps=STEPS, seed=0):
         next_states, rewards, infos, lossless, featurized = results[e]
         for t in range(EPISODE):
             where = f"{name}/{dynamics} episode {e} step {t}"
-            ours_lossless = np.asarray(mdp.lossless_state_encoding(state, horizon=EPISODE))
-            np.testing.assert_array_equal(lossless[t], ours_lossless, err_msg=f"lossless obs, {where}")
+            expected = np.asarray(mdp.lossless_state_encoding(state, horizon=EPISODE))
+            np.testing.assert_array_equal(lossless[t], expected, err_msg=f"lossless obs, {where}")
             np.testing.assert_array_equal(featurized[t], np.asarray(mdp.featurize_state(state, planner)),
                                           err_msg=f"featurized obs, {where}")
             joint = [oracle.oai_mdp.Action.INDEX_TO_ACTION[a] for a in actions[e, t]]
