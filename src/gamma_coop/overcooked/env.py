@@ -150,24 +150,20 @@ class Overcooked:
         p = self.random_object_prob
         n = self.num_cells
         # Pots: with probability p, 1-3 onions and 0..(3-onions) tomatoes, cooking with probability p.
-        kp = jax.random.split(k_pot, 4)
+        kp = jax.random.split(k_pot, 3)
         fill = self._is_pot & (jax.random.uniform(kp[0], (n,)) < p)
-        onions = jax.random.randint(kp[1], (n,), 1, 4)
-        tomatoes = jnp.floor(jax.random.uniform(kp[2], (n,)) * (4 - onions)).astype(jnp.int32)
-        cooking = jax.random.uniform(kp[3], (n,)) < p
+        cooking = jax.random.uniform(kp[2], (n,)) < p
         # Hands: with probability p, a dish (.2), an onion (.6) or a finished soup (.2).
-        kh = jax.random.split(k_hand, 4)
+        kh = jax.random.split(k_hand, 3)
         holds = jax.random.uniform(kh[0], (2,)) < p
         kind = jax.random.choice(kh[1], jnp.array([DISH, ONION, SOUP]), (2,), p=jnp.array([0.2, 0.6, 0.2]))
-        h_onions = jax.random.randint(kh[2], (2,), 1, 4)
-        h_tomatoes = jnp.floor(jax.random.uniform(kh[3], (2,)) * (4 - h_onions)).astype(jnp.int32)
         held = jnp.where(holds, kind, NOTHING)
         return state.replace(
             obj=jnp.where(fill, SOUP, NOTHING),
-            soup=jnp.where(fill[:, None], jnp.stack([onions, tomatoes], -1), 0),
+            soup=jnp.where(fill[:, None], _random_soup(kp[1], n), 0),
             tick=jnp.where(fill & cooking, 0, -1),
             held=held,
-            held_soup=jnp.where((held == SOUP)[:, None], jnp.stack([h_onions, h_tomatoes], -1), 0))
+            held_soup=jnp.where((held == SOUP)[:, None], _random_soup(kh[2], 2), 0))
 
     # ------------------------------------------------------------------------------------------ step
     def cook_time(self, soup: jax.Array) -> jax.Array:
@@ -375,6 +371,14 @@ class Overcooked:
         own_pos = state.pos.astype(jnp.float32)
         return jnp.stack([jnp.concatenate([blocks[0], blocks[1], rel, own_pos[0]]),
                           jnp.concatenate([blocks[1], blocks[0], -rel, own_pos[1]])])
+
+
+def _random_soup(key: jax.Array, count: int) -> jax.Array:
+    """[count, 2] random soups as overcooked_ai draws them: 1-3 onions, then 0..(3 - onions) tomatoes."""
+    k_onions, k_tomatoes = jax.random.split(key)
+    onions = jax.random.randint(k_onions, (count,), 1, 4)
+    tomatoes = jnp.floor(jax.random.uniform(k_tomatoes, (count,)) * (4 - onions)).astype(jnp.int32)
+    return jnp.stack([onions, tomatoes], -1)
 
 
 def _direction_vector(direction: jax.Array) -> jax.Array:
