@@ -1,0 +1,105 @@
+"""The actor-critic network.
+
+Two torsos, chosen by `NetConfig.torso`:
+  * "cnn": the paper's policy, conv [32, 64, 32] 3x3 ReLU on the 26-channel lossless grid, then a hidden layer
+    of 64 and (when `gru` > 0) a GRU of 64, then the heads;
+  * "mlp": dense layers on the flattened observation (the lossless grid or the 96 featurized values), the
+    CPU preset: on a 5x4 grid it learns as fast per step as the CNN at a small fraction of the compute.
+
+One call is one time step: `(hidden, obs, reset) -> (hidden, logits, values)`, `reset` zeroing the recurrent
+state at episode starts. Feed-forward nets carry a dummy hidden of width 1 so every caller has one signature.
+`values` has `num_values` heads (CoMeDi keeps separate critics for self-play, cross-play and mixed play).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class NetConfig:
+    torso: str = "mlp"                 # "mlp" or "cnn"
+    obs: str = "lossless"              # "lossless" (W x H x 26 grid) or "featurized" (96 values)
+    hidden: tuple[int, ...] = (64, 64)  # dense layers after the convs (cnn) or on the flat input (mlp)
+    channels: tuple[int, ...] = (32, 64, 32)
+    gru: int = 0                       # recurrent width; 0 = feed-forward
+    activation: str = "tanh"
+    num_values: int = 1
+
+    def __post_init__(self):
+        if self.torso not in ("mlp", "cnn"):
+            raise ValueError(f"torso must be 'mlp' or 'cnn', not {self.torso!r}")
+        if self.obs not in ("lossless", "featurized"):
+            raise ValueError(f"obs must be 'lossless' or 'featurized', not {self.obs!r}")
+        if self.torso == "cnn" and self.obs != "lossless":
+            raise ValueError("the cnn torso reads the lossless grid")
+        if self.activation not in ("tanh", "relu"):
+            raise ValueError(f"activation must be 'tanh' or 'relu', not {self.activation!r}")
+
+    @property
+    def hidden_size(self) -> int:
+        return 2 * self.gru if self.gru else 1
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "NetConfig":
+        d = dict(d)
+        for k in ("hidden", "channels"):
+            if k in d:
+                d[k] = tuple(d[k])
+        return cls(**d)
+
+
+def _orthogonal(scale: float):
+    return nn.initializers.orthogonal(scale)
+
+
+class Torso(nn.Module):
+    """Observation -> features (convs, dense layers, optional GRU)."""
+    cfg: NetConfig
+
+    @nn.compact
+    def __call__(self, hidden, obs, reset):
+        cfg = self.cfg
+        act = nn.tanh if cfg.activation == "tanh" else nn.relu
+        x = obs.astype(jnp.float32)
+        if cfg.torso == "cnn":
+            for c in cfg.channels:
+                x = act(nn.Conv(c, (3, 3), padding="SAME", kernel_init=_orthogonal(np.sqrt(2)))(x))
+        x = x.reshape(x.shape[0], -1)
+        for width in cfg.hidden:
+            x = act(nn.Dense(width, kernel_init=_orthogonal(np.sqrt(2)))(x))
+        if cfg.gru:
+            hidden = jnp.where(reset[:, None], 0.0, hidden)
+            hidden, x = nn.GRUCell(cfg.gru)(hidden, x)
+        return hidden, x
+
+
+class PolicyNet(nn.Module):
+    """Separate actor and critic torsos (as PureJaxRL and MAPPO have them: a shared torso lets the value
+    loss disturb the policy features, and learns markedly slower here). The hidden state is the two GRU
+    states side by side."""
+    cfg: NetConfig
+    num_actions: int = 6
+
+    @nn.compact
+    def __call__(self, hidden, obs, reset):
+        g = self.cfg.gru
+        h_actor, h_critic = (hidden[:, :g], hidden[:, g:]) if g else (hidden, hidden)
+        h_actor, x = Torso(self.cfg, name="actor")(h_actor, obs, reset)
+        h_critic, y = Torso(self.cfg, name="critic")(h_critic, obs, reset)
+        logits = nn.Dense(self.num_actions, kernel_init=_orthogonal(0.01))(x)
+        values = nn.Dense(self.cfg.num_values, kernel_init=_orthogonal(1.0))(y)
+        return (jnp.concatenate([h_actor, h_critic], -1) if g else hidden), logits, values
+
+    def initial_hidden(self, batch: int) -> jax.Array:
+        return jnp.zeros((batch, self.cfg.hidden_size), jnp.float32)
+
+
+def observe(env, cfg: NetConfig, state) -> jax.Array:
+    """Both players' observations [2, ...] of one state, in the encoding the network reads."""
+    return env.lossless_obs(state) if cfg.obs == "lossless" else env.featurized_obs(state)

@@ -1,0 +1,16 @@
+"""One interface for every partner: population members, scripted and random agents (BC and VAE partners later).
+
+A `Partner` is a static description plus a params pytree whose leading axis indexes its identities
+(population members). Per env and episode a rollout draws an identity, calls `init` once, and `act` every step:
+
+    init(params_i, key)                    -> partner_state
+    act(params_i, partner_state, obs, key) -> (action, partner_state)
+
+`params_i = select(params, identity)` is one identity's params, `obs` one player's observation in the encoding `obs` names.
+Because identities are plain array indices, one jitted, vmapped rollout mixes any number of partners.
+"""
+
+from gamma_coop.partners.base import (Partner, constant_partner, mix_partners, policy_partner, random_partner,
+                                      select_identity)
+
+__all__ = ["Partner", "constant_partner", "mix_partners", "policy_partner", "random_partner", "select_identity"]

@@ -1,0 +1,80 @@
+"""Checkpoints: any pytree of arrays plus JSON metadata in one .npz, written atomically (temp file, fsync,
+rename), so a kill at any moment leaves either the old checkpoint or the new one, never a torn file."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import zipfile
+from pathlib import Path
+
+import jax
+import numpy as np
+
+FORMAT = "gamma-checkpoint-v1"
+
+
+class CheckpointError(Exception):
+    """A checkpoint that is missing, corrupt, or does not belong to this run."""
+
+
+def _leaves(tree):
+    flat, _ = jax.tree_util.tree_flatten_with_path(tree)
+    return [(jax.tree_util.keystr(path), np.asarray(leaf)) for path, leaf in flat]
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, tree, meta: dict) -> None:
+    buf = io.BytesIO()
+    arrays = {f"leaf{i:05d}": value for i, (_, value) in enumerate(_leaves(tree))}
+    header = {"format": FORMAT, "paths": [p for p, _ in _leaves(tree)], "meta": meta}
+    np.savez(buf, __header__=np.frombuffer(json.dumps(header).encode(), np.uint8), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def read_checkpoint(path: Path) -> tuple[dict, list[np.ndarray], list[str]]:
+    """(meta, leaves, leaf paths) of a checkpoint file, or CheckpointError naming what is wrong."""
+    path = Path(path)
+    if not path.exists():
+        raise CheckpointError(f"{path}: no such checkpoint")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(bytes(z["__header__"]).decode())
+            if header.get("format") != FORMAT:
+                raise CheckpointError(f"{path}: not a gamma checkpoint (format {header.get('format')!r})")
+            leaves = [z[f"leaf{i:05d}"] for i in range(len(header["paths"]))]
+    except CheckpointError:
+        raise
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e})") from None
+    return header["meta"], leaves, header["paths"]
+
+
+def load_checkpoint(path: Path, template, expect: dict | None = None):
+    """The checkpoint's tree, restored into `template`'s structure, and its metadata. Every key of `expect`
+    must equal the saved metadata (e.g. the config fingerprint), and every leaf must match in shape and dtype."""
+    meta, leaves, paths = read_checkpoint(path)
+    for key, value in (expect or {}).items():
+        if meta.get(key) != value:
+            raise CheckpointError(f"{path}: checkpoint {key} {meta.get(key)!r} does not match this run's {value!r}")
+    wanted = _leaves(template)
+    if [p for p, _ in wanted] != paths:
+        raise CheckpointError(f"{path}: checkpoint holds a different structure ({len(paths)} arrays, "
+                              f"expected {len(wanted)})")
+    for (name, want), got in zip(wanted, leaves):
+        if want.shape != got.shape or want.dtype != got.dtype:
+            raise CheckpointError(f"{path}: {name} is {got.dtype}{list(got.shape)}, "
+                                  f"expected {want.dtype}{list(want.shape)}")
+    treedef = jax.tree_util.tree_structure(template)
+    return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves]), meta

@@ -1,0 +1,140 @@
+"""The driver around a Trainer: vmapped runs, live progress, CSV metrics, parameter snapshots,
+atomic checkpoints after every jitted call, and bit-identical resume."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
+from gamma_coop.rl.ppo import Trainer
+
+CHECKPOINT = "checkpoint.npz"
+
+
+def fingerprint(config: dict) -> str:
+    """A short hash of a run's configuration: a checkpoint resumes only the run it was written by."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def summarise_call(metrics: dict, kind_names: list[str]) -> list[dict]:
+    """Per run: mean sparse / shaped episode return (per env kind) over the episodes a call finished, and the
+    mean losses. metrics arrays are [runs, updates, ...]."""
+    m = jax.tree.map(np.asarray, metrics)
+    rows = []
+    for r in range(m["episodes"].shape[0]):
+        episodes = m["episodes"][r].sum(0)
+        returns = m["return_sum"][r].sum(0) / np.maximum(episodes, 1)
+        row = {"env_steps": int(m["env_steps"][r, -1]), "episodes": int(episodes.sum()),
+               "return": float(returns[0]), "shaped": float(m["shaped_sum"][r].sum(0)[0] / max(episodes[0], 1)),
+               "shaping_weight": float(m["shaping_weight"][r, -1])}
+        for k, name in enumerate(kind_names[1:], 1):
+            row[f"return_{name}"] = float(returns[k])
+        for key in ("policy_loss", "value_loss", "entropy", "approx_kl"):
+            row[key] = float(m[key][r].mean())
+        pe = m["partner_episodes"][r].sum(0)
+        row["partner_returns"] = (m["partner_return_sum"][r].sum(0) / np.maximum(pe, 1)).tolist()
+        row["partner_episodes"] = pe.astype(int).tolist()
+        rows.append(row)
+    return rows
+
+
+@dataclasses.dataclass
+class RunResult:
+    runner: object                 # the vmapped Runner after the last call
+    history: list                  # per call: list (per run) of summarise_call rows
+    snapshots: list[Path]          # files of stacked params, in call order (the first = the initial params)
+    wall_s: float                  # this process's training time (compile included)
+    resumed_from: int              # calls already done when this process started
+
+
+def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *, resume: bool = False,
+               label: str = "train", partner_params=None,
+               before_call: Optional[Callable] = None, snapshot_every: int = 0,
+               console: Optional[Console] = None) -> RunResult:
+    """Train len(keys) independent runs (vmapped) for trainer.cfg.num_calls calls.
+
+    before_call(runner, call) -> (runner, partner_params, bonus_params) runs between calls (MEP's current
+    population, CoMeDi's choice of partner). Snapshots of the params go to run_dir/snapshots every
+    `snapshot_every` calls (0 = none), the initial params included.
+    """
+    cfg = trainer.cfg
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    kind_names = [k.name for k in trainer.scenario.kinds]
+    fp = fingerprint(config)
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))
+    runner = init(keys, partner_params)
+    history, start_call = [], 0
+    ckpt = run_dir / CHECKPOINT
+    if ckpt.exists():
+        if not resume:
+            raise CheckpointError(f"{run_dir} already holds a run (checkpoint.npz); pass --resume to continue "
+                                  f"it or choose another output directory")
+        runner, meta = load_checkpoint(ckpt, runner, {"fingerprint": fp})
+        history, start_call = meta["history"], meta["call"]
+    snap_dir = run_dir / "snapshots"
+    if snapshot_every and start_call == 0:
+        _snapshot(snap_dir, 0, runner.params)
+
+    console = console or Console(stderr=True)
+    t0 = time.perf_counter()
+    steps_per_call = cfg.steps_per_update * cfg.updates_per_call * len(keys)
+    with Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.completed}/{task.total} calls"),
+                  TextColumn("{task.fields[stats]}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                  console=console, transient=True) as progress:
+        task = progress.add_task(label, total=cfg.num_calls, completed=start_call, stats="compiling")
+        for call in range(start_call, cfg.num_calls):
+            bonus_params = None
+            if before_call is not None:
+                runner, partner_params, bonus_params = before_call(runner, call)
+            runner, metrics = train(runner, partner_params, bonus_params)
+            rows = summarise_call(metrics, kind_names)
+            history.append(rows)
+            if snapshot_every and ((call + 1) % snapshot_every == 0 or call + 1 == cfg.num_calls):
+                _snapshot(snap_dir, call + 1, runner.params)
+            save_checkpoint(ckpt, runner, {"fingerprint": fp, "call": call + 1, "history": history})
+            _write_csv(run_dir / "metrics.csv", history)
+            elapsed = time.perf_counter() - t0
+            rate = (call + 1 - start_call) * steps_per_call / max(elapsed, 1e-9)
+            returns = [r["return"] for r in rows]
+            progress.update(task, advance=1, stats=f"steps {rows[0]['env_steps']:,}  {rate:,.0f} steps/s  "
+                            f"return {np.mean(returns):.1f} (max {np.max(returns):.1f})")
+    snapshots = sorted(snap_dir.glob("*.npz")) if snapshot_every else []
+    return RunResult(runner, history, snapshots, time.perf_counter() - t0, start_call)
+
+
+def _snapshot(snap_dir: Path, call: int, params) -> None:
+    save_checkpoint(snap_dir / f"{call:05d}.npz", params, {"call": call})
+
+
+def load_snapshot(path: Path, template):
+    return load_checkpoint(path, template)
+
+
+def _write_csv(path: Path, history: list) -> None:
+    buf = io.StringIO()
+    fields = None
+    writer = None
+    for call, rows in enumerate(history):
+        for run, row in enumerate(rows):
+            flat = {"call": call + 1, "run": run, **{k: v for k, v in row.items() if not isinstance(v, list)}}
+            if writer is None:
+                fields = list(flat)
+                writer = csv.DictWriter(buf, fieldnames=fields)
+                writer.writeheader()
+            writer.writerow(flat)
+    atomic_write_bytes(path, buf.getvalue().encode())

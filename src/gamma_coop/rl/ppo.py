@@ -1,0 +1,480 @@
+"""PPO for two-player Overcooked: the one implementation every trainer uses (self-play, FCP, MEP, CoMeDi,
+and the Cooperator).
+
+Each env has two *slots*. Slot A is always the learner, sitting in a seat drawn per episode; slot B is the other
+seat, played by the learner too (self-play) or by a partner drawn per episode from a `Partner` source.
+What an env does is its `EnvKind`; a `Scenario` splits the batch of envs between kinds, e.g. CoMeDi's
+self-play / cross-play / mixed-play thirds, each with its own reward sign, loss weight and critic head.
+
+`make_trainer` returns pure functions over an explicit `Runner` pytree:
+
+    init(key, partner_params)                   -> Runner
+    train(runner, partner_params, bonus_params) -> (Runner, metrics)    # `updates_per_call` PPO updates
+
+`train` is one jitted function (rollout, GAE and all SGD epochs inside `lax.scan`); independent runs
+(seeds, population members) are `jax.vmap`ped over the Runner. Feed-forward and recurrent nets share the
+code path: samples are sequences of `chunk_len` steps (1 for feed-forward) whose GRU state is the one the
+rollout had at the chunk start (truncated BPTT), reset at episode starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable, Optional
+
+import flax.struct as struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from gamma_coop.nets.policy import NetConfig, PolicyNet, observe
+from gamma_coop.overcooked import Overcooked
+from gamma_coop.partners import Partner
+
+
+@dataclasses.dataclass(frozen=True)
+class PPOConfig:
+    num_envs: int = 32
+    num_steps: int = 400          # rollout steps per update (per env)
+    total_steps: int = 2_000_000  # env steps over the whole run (each env step = 2 player transitions)
+    epochs: int = 4
+    minibatches: int = 4
+    lr: float = 1e-3
+    anneal_lr: bool = True
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_eps: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    value_loss: str = "clipped"   # "clipped" (PPO's) or "huber"
+    huber_delta: float = 10.0
+    value_norm: bool = False      # normalise value targets by running statistics (MAPPO's ValueNorm)
+    max_grad_norm: float = 0.5
+    shaping_horizon: int = 1_000_000  # shaped reward weight falls linearly from 1 to 0 over these env steps
+    chunk_len: int = 1            # BPTT chunk for recurrent nets; must divide num_steps
+    random_start: bool = True     # random start cells (overcooked_ai's random_start_pos)
+    horizon: int = 400
+    updates_per_call: int = 5     # updates per jitted `train` call (the progress / checkpoint granularity)
+    net: NetConfig = NetConfig()
+
+    def __post_init__(self):
+        if self.value_loss not in ("clipped", "huber"):
+            raise ValueError(f"value_loss must be 'clipped' or 'huber', not {self.value_loss!r}")
+        if self.num_steps % self.chunk_len:
+            raise ValueError(f"chunk_len {self.chunk_len} must divide num_steps {self.num_steps}")
+        if self.net.gru == 0 and self.chunk_len != 1:
+            raise ValueError("chunk_len > 1 only makes sense for a recurrent net")
+        sequences = self.num_envs * 2 * self.num_steps // self.chunk_len
+        if sequences % self.minibatches:
+            raise ValueError(f"{sequences} training sequences do not split into {self.minibatches} minibatches")
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.num_steps
+
+    @property
+    def num_calls(self) -> int:
+        return max(1, -(-self.total_steps // (self.steps_per_update * self.updates_per_call)))
+
+    @property
+    def num_updates(self) -> int:
+        return self.num_calls * self.updates_per_call
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PPOConfig":
+        d = dict(d)
+        d["net"] = NetConfig.from_dict(d["net"])
+        return cls(**d)
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvKind:
+    """What one env does. `partner` plays slot B (else the learner plays it too, and both slots train);
+    `mixed` is CoMeDi's mixed play: before a switch time drawn uniformly per episode, each slot is played per
+    step by the learner or the partner with probability 1/2; only post-switch transitions train."""
+    name: str = "selfplay"
+    partner: bool = False
+    mixed: bool = False
+    reward_sign: float = 1.0
+    loss_weight: float = 1.0
+    shaped: bool = True
+    value_head: int = 0
+
+
+SELF_PLAY = EnvKind()
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    kinds: tuple[EnvKind, ...] = (SELF_PLAY,)
+    fractions: tuple[float, ...] = (1.0,)
+
+    def env_kinds(self, num_envs: int) -> np.ndarray:
+        """Kind index of every env, in contiguous blocks by fraction."""
+        counts = np.floor(np.asarray(self.fractions) / sum(self.fractions) * num_envs).astype(int)
+        counts[0] += num_envs - counts.sum()
+        return np.repeat(np.arange(len(self.kinds)), counts)
+
+    @property
+    def needs_partner(self) -> bool:
+        return any(k.partner or k.mixed for k in self.kinds)
+
+    @property
+    def num_values(self) -> int:
+        return 1 + max(k.value_head for k in self.kinds)
+
+
+@struct.dataclass
+class Runner:
+    """Everything a run carries between updates; saved whole in checkpoints."""
+    params: Any
+    opt_state: Any
+    env_state: Any          # batched State [E]
+    hidden: jax.Array       # [E, 2, H] learner recurrent state per slot
+    first: jax.Array        # [E] the current observation starts an episode
+    seat: jax.Array         # [E] seat of slot A
+    partner_id: jax.Array   # [E]
+    partner_state: Any      # [E, S] per partner-played slot
+    switch: jax.Array       # [E] mixed-play switch time
+    ep_return: jax.Array    # [E] sparse team return so far
+    ep_shaped: jax.Array    # [E] shaped return so far (unweighted)
+    partner_probs: jax.Array  # [M] distribution partner identities are drawn from
+    value_stats: jax.Array  # [3] running mean, mean of squares, debias weight
+    key: jax.Array
+    update: jax.Array
+    env_steps: jax.Array
+
+
+def shaping_weight(cfg: PPOConfig, env_steps):
+    return jnp.clip(1.0 - env_steps / max(cfg.shaping_horizon, 1), 0.0, 1.0)
+
+
+def make_optimizer(cfg: PPOConfig):
+    lr = cfg.lr
+    if cfg.anneal_lr:
+        lr = optax.linear_schedule(cfg.lr, 0.0, cfg.num_updates * cfg.epochs * cfg.minibatches)
+    return optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(lr, eps=1e-5))
+
+
+@dataclasses.dataclass(frozen=True)
+class Trainer:
+    cfg: PPOConfig
+    env: Overcooked
+    scenario: Scenario
+    net: PolicyNet
+    init: Callable
+    train: Callable
+
+
+def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(),
+                 partner: Optional[Partner] = None,
+                 reward_bonus: Optional[Callable] = None) -> Trainer:
+    """Build the pure init/train functions of one run.
+
+    reward_bonus(bonus_params, obs [N, ...], actions [N]) -> [N] is added to every learner transition's reward
+    (MEP's population entropy); `bonus_params` is an argument of `train`, so it can change every call.
+    """
+    if scenario.needs_partner and partner is None:
+        raise ValueError("this scenario needs a partner source")
+    if cfg.net.num_values != scenario.num_values:
+        cfg = dataclasses.replace(cfg, net=dataclasses.replace(cfg.net, num_values=scenario.num_values))
+    net = PolicyNet(cfg.net)
+    optimizer = make_optimizer(cfg)
+    E, T, H = cfg.num_envs, cfg.num_steps, cfg.net.hidden_size
+    kinds = jnp.asarray(scenario.env_kinds(E))
+    per_kind = lambda field: jnp.asarray([getattr(k, field) for k in scenario.kinds])[kinds]
+    kind_partner, kind_mixed = per_kind("partner"), per_kind("mixed")
+    kind_sign, kind_weight = per_kind("reward_sign").astype(jnp.float32), per_kind("loss_weight").astype(jnp.float32)
+    kind_shaped, kind_head = per_kind("shaped").astype(jnp.float32), per_kind("value_head")
+    any_mixed = any(k.mixed for k in scenario.kinds)
+    partner_slots = 2 if any_mixed else 1  # partner acts in slot B, and in slot A too under mixed play
+    train_env = Overcooked(env.layout, env.dynamics, cfg.horizon, random_start_pos=cfg.random_start)
+
+    def observe_all(kind, states):
+        return jax.vmap(lambda s: observe(env, dataclasses.replace(cfg.net, obs=kind), s))(states)
+
+    def by_slot(x, seat):  # [E, 2(seat), ...] -> [E, 2(slot), ...]
+        return jnp.where((seat == 0).reshape(-1, 1, *([1] * (x.ndim - 2))), x, x[:, ::-1])
+
+    # ----------------------------------------------------------------------------------- episodes
+    def new_episodes(key, runner_fields, partner_params, mask):
+        """Fresh seat, partner identity, partner state and switch time for the envs in `mask`."""
+        k_seat, k_id, k_init, k_switch = jax.random.split(key, 4)
+        seat = jnp.where(mask, jax.random.bernoulli(k_seat, 0.5, (E,)).astype(jnp.int32), runner_fields["seat"])
+        switch = jnp.where(mask, jax.random.randint(k_switch, (E,), 0, cfg.horizon), runner_fields["switch"])
+        if partner is None:
+            return seat, runner_fields["partner_id"], runner_fields["partner_state"], switch
+        ids = jax.random.categorical(k_id, jnp.log(runner_fields["partner_probs"]), shape=(E,))
+        ids = jnp.where(mask, ids, runner_fields["partner_id"])
+        keys = jax.random.split(k_init, E * partner_slots).reshape(E, partner_slots, -1)
+        fresh = jax.vmap(lambda i, ks: jax.vmap(lambda k: partner.init(partner.select(partner_params, i), k))(ks))(
+            ids, keys)
+        state = jax.tree.map(lambda f, old: jnp.where(mask.reshape(-1, *([1] * (f.ndim - 1))), f, old),
+                             fresh, runner_fields["partner_state"])
+        return seat, ids, state, switch
+
+    def init(key, partner_params=None):
+        k_params, k_env, k_ep, k_run = jax.random.split(key, 4)
+        env_state = jax.vmap(train_env.reset)(jax.random.split(k_env, E))
+        # Shapes only: tracing the observation here would add its whole graph to init's compile time.
+        obs = jax.eval_shape(lambda s: observe_all(cfg.net.obs, s)[:, 0], env_state)
+        params = net.init(k_params, net.initial_hidden(E), jnp.zeros(obs.shape, obs.dtype), jnp.ones(E, bool))
+        if partner is not None:
+            probs = jnp.full(partner.num_identities, 1.0 / partner.num_identities)
+            dummy = jax.vmap(lambda k: partner.init(partner.select(partner_params, 0), k))(
+                jax.random.split(k_ep, partner_slots))
+            pstate = jax.tree.map(lambda x: jnp.broadcast_to(x, (E, *x.shape)), dummy)
+        else:
+            probs, pstate = jnp.ones(1), jnp.zeros((E, partner_slots))
+        fields = dict(seat=jnp.zeros(E, jnp.int32), partner_id=jnp.zeros(E, jnp.int32), partner_state=pstate,
+                      switch=jnp.zeros(E, jnp.int32), partner_probs=probs)
+        seat, ids, pstate, switch = new_episodes(k_ep, fields, partner_params, jnp.ones(E, bool))
+        return Runner(params=params, opt_state=optimizer.init(params), env_state=env_state,
+                      hidden=jnp.zeros((E, 2, H)), first=jnp.ones(E, bool), seat=seat, partner_id=ids,
+                      partner_state=pstate, switch=switch, ep_return=jnp.zeros(E), ep_shaped=jnp.zeros(E),
+                      partner_probs=probs, value_stats=jnp.array([0.0, 0.0, 0.0]), key=k_run,
+                      update=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32))
+
+    # ----------------------------------------------------------------------------------- rollout
+    def value_denorm(stats, v):
+        if not cfg.value_norm:
+            return v
+        mean, var = _value_moments(stats)
+        return v * jnp.sqrt(var) + mean
+
+    def policy_step(params, hidden, obs, first):
+        """Learner on both slots: [E, 2, ...] -> hidden, logits [E, 2, A], value [E, 2] (the env kind's head)."""
+        h, logits, values = net.apply(params, hidden.reshape(2 * E, H), obs.reshape(2 * E, *obs.shape[2:]),
+                                      jnp.repeat(first, 2))
+        values = values.reshape(E, 2, -1)
+        value = jnp.take_along_axis(values, kind_head[:, None, None], -1)[..., 0]
+        return h.reshape(E, 2, H), logits.reshape(E, 2, -1), value
+
+    def env_step(carry, _):
+        runner, partner_params, bonus_params = carry
+        key, k_act, k_partner, k_coin, k_env, k_ep = jax.random.split(runner.key, 6)
+        states = runner.env_state
+        t = states.timestep
+        obs_cache = {cfg.net.obs: observe_all(cfg.net.obs, states)}
+        obs = by_slot(obs_cache[cfg.net.obs], runner.seat)
+        hidden, logits, value = policy_step(runner.params, runner.hidden, obs, runner.first)
+        learner_action = jax.random.categorical(k_act, logits)
+        log_probs = jax.nn.log_softmax(logits)
+
+        learner_plays = jnp.stack([jnp.ones(E, bool), ~kind_partner & ~kind_mixed], 1)
+        trains = learner_plays
+        partner_state = runner.partner_state
+        action = learner_action
+        if partner is not None:
+            if partner.obs not in obs_cache:
+                obs_cache[partner.obs] = observe_all(partner.obs, states)
+            pobs = by_slot(obs_cache[partner.obs], runner.seat)[:, 2 - partner_slots:]
+            keys = jax.random.split(k_partner, E * partner_slots).reshape(E, partner_slots, -1)
+
+            def partner_act(i, s, o, k):
+                p = partner.select(partner_params, i)
+                return jax.vmap(lambda s_, o_, k_: partner.act(p, s_, o_, k_))(s, o, k)
+
+            paction, partner_state = jax.vmap(partner_act)(runner.partner_id, partner_state, pobs, keys)
+            paction = jnp.concatenate([learner_action[:, :2 - partner_slots], paction], 1)
+            coin = jax.random.bernoulli(k_coin, 0.5, (E, 2))
+            after_switch = t >= runner.switch
+            mixed_learner = coin | after_switch[:, None]
+            learner_plays = jnp.where(kind_mixed[:, None], mixed_learner, learner_plays)
+            trains = jnp.where(kind_mixed[:, None], after_switch[:, None], learner_plays)
+            action = jnp.where(learner_plays, learner_action, paction)
+
+        joint = by_slot(action, runner.seat)  # slot order -> seat order (the swap is its own inverse)
+        next_states, _, info = jax.vmap(train_env.step_autoreset)(jax.random.split(k_env, E), states, joint)
+        done = info["done"]
+        team_sparse = info["sparse_reward"].sum(-1)
+        shaped = by_slot(info["shaped_reward"], runner.seat)
+        weight = shaping_weight(cfg, runner.env_steps) * kind_shaped
+        reward = kind_sign[:, None] * (team_sparse[:, None] + weight[:, None] * shaped)
+        if reward_bonus is not None:
+            bonus = reward_bonus(bonus_params, obs.reshape(2 * E, *obs.shape[2:]), action.reshape(-1))
+            reward = reward + bonus.reshape(E, 2)
+
+        ep_return = runner.ep_return + team_sparse
+        ep_shaped = runner.ep_shaped + shaped.sum(-1)
+        fields = dict(seat=runner.seat, partner_id=runner.partner_id, partner_state=partner_state,
+                      switch=runner.switch, partner_probs=runner.partner_probs)
+        seat, ids, partner_state, switch = new_episodes(k_ep, fields, partner_params, done)
+        transition = dict(
+            obs=obs, first=runner.first, hidden=runner.hidden, action=learner_action,
+            log_prob=jnp.take_along_axis(log_probs, learner_action[..., None], -1)[..., 0],
+            value=value, reward=reward, done=done, trains=trains,
+            episode_return=jnp.where(done, ep_return, 0.0), episode_shaped=jnp.where(done, ep_shaped, 0.0),
+            episode_partner=runner.partner_id)
+        runner = runner.replace(env_state=next_states, hidden=hidden, first=done, seat=seat, partner_id=ids,
+                                partner_state=partner_state, switch=switch,
+                                ep_return=jnp.where(done, 0.0, ep_return), ep_shaped=jnp.where(done, 0.0, ep_shaped),
+                                key=key, env_steps=runner.env_steps + E)
+        return (runner, partner_params, bonus_params), transition
+
+    # ----------------------------------------------------------------------------------- learning
+    def gae(values, rewards, dones, last_value):
+        def body(carry, x):
+            next_adv, next_value = carry
+            value, reward, done = x
+            live = 1.0 - done[:, None]
+            delta = reward + cfg.gamma * next_value * live - value
+            adv = delta + cfg.gamma * cfg.gae_lambda * live * next_adv
+            return (adv, value), adv
+        _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (values, rewards, dones),
+                              reverse=True)
+        return adv, adv + values
+
+    def unroll(params, hidden0, obs, first):
+        """Logits and all value heads of sequences [L, N, ...] from their start state hidden0 [N, H]."""
+        if not cfg.net.gru:
+            L, N = first.shape
+            _, logits, values = net.apply(params, hidden0.repeat(L, 0), obs.reshape(L * N, *obs.shape[2:]),
+                                          first.reshape(-1))
+            return logits.reshape(L, N, -1), values.reshape(L, N, -1)
+
+        def body(h, x):
+            o, f = x
+            h, logits, values = net.apply(params, h, o, f)
+            return h, (logits, values)
+        _, (logits, values) = jax.lax.scan(body, hidden0, (obs, first))
+        return logits, values
+
+    def loss_fn(params, batch, value_stats):
+        logits, values = unroll(params, batch["hidden0"], batch["obs"], batch["first"])
+        value = jnp.take_along_axis(values, batch["head"][None, :, None], -1)[..., 0]
+        log_probs = jax.nn.log_softmax(logits)
+        log_prob = jnp.take_along_axis(log_probs, batch["action"][..., None], -1)[..., 0]
+        entropy = -jnp.sum(jnp.exp(log_probs) * log_probs, -1)
+        ratio = jnp.exp(log_prob - batch["log_prob"])
+        adv = batch["advantage"]
+        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
+        target = _normalise(cfg, value_stats, batch["target"])
+        old_value = _normalise(cfg, value_stats, batch["value"])
+        if cfg.value_loss == "clipped":
+            clipped = old_value + jnp.clip(value - old_value, -cfg.clip_eps, cfg.clip_eps)
+            vl = 0.5 * jnp.maximum(jnp.square(value - target), jnp.square(clipped - target))
+        else:
+            vl = optax.huber_loss(value, target, cfg.huber_delta)
+        w = batch["weight"]
+        denom = jnp.maximum(jnp.sum(batch["mask"]), 1.0)
+        mean = lambda x: jnp.sum(w * x) / denom
+        loss = mean(pg) + cfg.vf_coef * mean(vl) - cfg.ent_coef * mean(entropy)
+        approx_kl = jnp.sum(batch["mask"] * ((ratio - 1) - jnp.log(ratio))) / denom
+        return loss, dict(policy_loss=mean(pg), value_loss=mean(vl), entropy=mean(entropy), approx_kl=approx_kl)
+
+    def update(carry, _):
+        runner, partner_params, bonus_params = carry
+        (runner, partner_params, bonus_params), traj = jax.lax.scan(
+            env_step, (runner, partner_params, bonus_params), None, T)
+        obs_now = by_slot(observe_all(cfg.net.obs, runner.env_state), runner.seat)
+        _, _, last_value = policy_step(runner.params, runner.hidden, obs_now, runner.first)
+        stats = runner.value_stats
+        advantage, target = gae(value_denorm(stats, traj["value"]), traj["reward"], traj["done"].astype(jnp.float32),
+                                value_denorm(stats, last_value))
+        if cfg.value_norm:
+            stats = _update_value_stats(stats, target, traj["trains"])
+        mask = traj["trains"].astype(jnp.float32)  # [T, E, 2]
+        advantage = _normalise_per_kind(advantage, mask, kinds, len(scenario.kinds))
+
+        L = cfg.chunk_len
+        C = T // L
+
+        def to_sequences(x):  # [T, E, 2, ...] -> [L, C * E * 2, ...]
+            x = x.reshape(C, L, E * 2, *x.shape[3:])
+            return jnp.swapaxes(x, 0, 1).reshape(L, C * E * 2, *x.shape[3:])
+
+        batch = dict(obs=traj["obs"], action=traj["action"], log_prob=traj["log_prob"],
+                     value=traj["value"], advantage=advantage, target=target, mask=mask,
+                     weight=mask * kind_weight[None, :, None],
+                     first=jnp.broadcast_to(traj["first"][:, :, None], (T, E, 2)))
+        batch = {k: to_sequences(v) for k, v in batch.items()}
+        batch["hidden0"] = traj["hidden"].reshape(C, L, E * 2, H)[:, 0].reshape(C * E * 2, H)
+        batch["head"] = jnp.tile(jnp.repeat(kind_head, 2), C)
+        num_seq = C * E * 2
+
+        def epoch(carry, key):
+            params, opt_state = carry
+            order = jax.random.permutation(key, num_seq).reshape(cfg.minibatches, -1)
+
+            def minibatch(carry, idx):
+                params, opt_state = carry
+                mb = {k: (v[idx] if k in ("hidden0", "head") else v[:, idx]) for k, v in batch.items()}
+                (_, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, mb, stats)
+                updates, opt_state = optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), aux
+            return jax.lax.scan(minibatch, (params, opt_state), order)
+
+        key, k_epochs = jax.random.split(runner.key)
+        (params, opt_state), losses = jax.lax.scan(epoch, (runner.params, runner.opt_state),
+                                                   jax.random.split(k_epochs, cfg.epochs))
+        runner = runner.replace(params=params, opt_state=opt_state, value_stats=stats, key=key,
+                                update=runner.update + 1)
+        metrics = {k: v.mean() for k, v in losses.items()}
+        metrics.update(_episode_metrics(traj, kinds, len(scenario.kinds),
+                                        partner.num_identities if partner is not None else 1))
+        metrics["shaping_weight"] = shaping_weight(cfg, runner.env_steps)
+        metrics["env_steps"] = runner.env_steps
+        return (runner, partner_params, bonus_params), metrics
+
+    def train(runner, partner_params=None, bonus_params=None):
+        (runner, _, _), metrics = jax.lax.scan(update, (runner, partner_params, bonus_params), None,
+                                               cfg.updates_per_call)
+        return runner, metrics
+
+    return Trainer(cfg, env, scenario, net, init, train)
+
+
+def _episode_metrics(traj, kinds, num_kinds, num_partners):
+    """Sums and counts of the episodes that ended in this rollout, per env kind and per partner identity,
+    so callers can average over any window of updates."""
+    done = traj["done"].astype(jnp.float32)                       # [T, E]
+    of_kind = (kinds[None, :, None] == jnp.arange(num_kinds)).astype(jnp.float32)  # [1, E, K]
+    ret = traj["episode_return"][..., None]
+    out = {"episodes": jnp.sum(done[..., None] * of_kind, (0, 1)),
+           "return_sum": jnp.sum(ret * of_kind, (0, 1)),
+           "shaped_sum": jnp.sum(traj["episode_shaped"][..., None] * of_kind, (0, 1))}
+    by_partner = (traj["episode_partner"][..., None] == jnp.arange(num_partners)) * done[..., None]
+    out["partner_episodes"] = jnp.sum(by_partner, (0, 1))
+    out["partner_return_sum"] = jnp.sum(by_partner * ret, (0, 1))
+    return out
+
+
+def _normalise_per_kind(advantage, mask, kinds, num_kinds):
+    """Advantages normalised separately within each env kind's trained samples, so a kind's loss weight
+    (not its reward scale) sets its share of the gradient."""
+    out = advantage
+    for k in range(num_kinds):
+        m = mask * (kinds == k)[None, :, None]
+        n = jnp.maximum(m.sum(), 1.0)
+        mean = jnp.sum(m * advantage) / n
+        std = jnp.sqrt(jnp.sum(m * jnp.square(advantage - mean)) / n)
+        out = jnp.where(m > 0, (advantage - mean) / (std + 1e-8), out)
+    return out
+
+
+_VALUE_NORM_DECAY = 0.999
+
+
+def _value_moments(stats):
+    debias = jnp.maximum(stats[2], 1e-5)
+    mean, mean_sq = stats[0] / debias, stats[1] / debias
+    return mean, jnp.maximum(mean_sq - mean ** 2, 1e-2)
+
+
+def _update_value_stats(stats, targets, mask):
+    m = mask.astype(jnp.float32)
+    n = jnp.maximum(m.sum(), 1.0)
+    batch = jnp.array([jnp.sum(m * targets) / n, jnp.sum(m * targets ** 2) / n, 1.0])
+    return stats * _VALUE_NORM_DECAY + batch * (1 - _VALUE_NORM_DECAY)
+
+
+def _normalise(cfg, stats, x):
+    if not cfg.value_norm:
+        return x
+    mean, var = _value_moments(stats)
+    return (x - mean) / jnp.sqrt(var)
