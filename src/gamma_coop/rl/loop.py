@@ -75,9 +75,8 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
     run_dir.mkdir(parents=True, exist_ok=True)
     kind_names = [k.name for k in trainer.scenario.kinds]
     fp = fingerprint(config)
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
     train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))
-    runner = init(keys, partner_params)
+    runner = init_runs(trainer, keys, partner_params)
     history, start_call = [], 0
     ckpt = run_dir / CHECKPOINT
     if ckpt.exists():
@@ -115,6 +114,13 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
                             f"return {np.mean(returns):.1f} (max {np.max(returns):.1f})")
     snapshots = sorted(snap_dir.glob("*.npz")) if snapshot_every else []
     return RunResult(runner, history, snapshots, time.perf_counter() - t0, start_call)
+
+
+def init_runs(trainer: Trainer, keys: jax.Array, partner_params=None):
+    """Runners of independent runs, stacked on a leading axis. Initialised one key at a time: the vmapped
+    init (orthogonal initialisers' QR decompositions, batched) wedges XLA:CPU's thread pool (jax 0.10)."""
+    init = jax.jit(trainer.init)
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *[init(k, partner_params) for k in keys])
 
 
 def _snapshot(snap_dir: Path, call: int, params) -> None:

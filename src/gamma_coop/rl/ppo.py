@@ -180,7 +180,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
     """
     if scenario.needs_partner and partner is None:
         raise ValueError("this scenario needs a partner source")
-    if cfg.net.num_values != scenario.num_values:
+    if cfg.net.num_values < scenario.num_values:
         cfg = dataclasses.replace(cfg, net=dataclasses.replace(cfg.net, num_values=scenario.num_values))
     net = PolicyNet(cfg.net)
     optimizer = make_optimizer(cfg)

@@ -1,0 +1,116 @@
+"""Population artifacts: a directory with every member's parameters (stacked, one checkpoint file) and a
+manifest (method, layout, dynamics, members, checkpoint kinds, training returns, config, code version).
+`load_population(dir)` gives back a partner source in one call."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gamma_coop
+from gamma_coop.nets.policy import NetConfig, PolicyNet
+from gamma_coop.partners import Partner, policy_partner
+from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, read_checkpoint, save_checkpoint
+
+MANIFEST = "manifest.json"
+PARAMS = "params.npz"
+
+
+@dataclasses.dataclass(frozen=True)
+class Member:
+    id: str              # e.g. "seed3-mid"
+    run: int             # index of the training run (seed / convention) it comes from
+    checkpoint: str      # "init" | "mid" | "final"
+    env_steps: int       # env steps of its run when it was saved
+    train_return: float  # its self-play return when selected
+    heldout: bool = False  # kept out of training pools: an evaluation partner
+
+
+@dataclasses.dataclass
+class Population:
+    path: Path
+    method: str
+    layout: str
+    dynamics: str
+    horizon: int
+    net: NetConfig
+    members: list[Member]
+    params: object                # stacked [M, ...]
+    manifest: dict
+
+    def indices(self, which: str = "all") -> np.ndarray:
+        if which not in ("all", "train", "heldout"):
+            raise ValueError(f"which must be all, train or heldout, not {which!r}")
+        keep = [i for i, m in enumerate(self.members)
+                if which == "all" or (m.heldout if which == "heldout" else not m.heldout)]
+        return np.asarray(keep, np.int64)
+
+    def partner(self, which: str = "all", greedy: bool = False) -> tuple[Partner, object]:
+        """(Partner, params) over the chosen members, identities 0..k-1 in manifest order."""
+        idx = self.indices(which)
+        if len(idx) == 0:
+            raise ValueError(f"{self.path}: the population has no {which} members")
+        params = jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params)
+        return policy_partner(self.net, len(idx), greedy, name=f"{self.method}:{self.path.name}"), params
+
+
+def code_version() -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        rev = ""
+    return f"{gamma_coop.__version__}+{rev}" if rev else gamma_coop.__version__
+
+
+def save_population(path: Path, *, method: str, layout: str, dynamics: str, horizon: int, net: NetConfig,
+                    members: list[Member], params, config: dict, extra: dict | None = None) -> Path:
+    """Write params first, then the manifest (atomically): a directory with a manifest is complete."""
+    path = Path(path)
+    path.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(path / PARAMS, params, {"members": len(members)})
+    manifest = {"format": "gamma-population-v1", "method": method, "layout": layout, "dynamics": dynamics,
+                "horizon": horizon, "net": dataclasses.asdict(net), "members": [dataclasses.asdict(m) for m in members],
+                "config": config, "code_version": code_version(), "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+                **(extra or {})}
+    atomic_write_bytes(path / MANIFEST, json.dumps(manifest, indent=1, default=str).encode())
+    return path
+
+
+def load_population(path: Path) -> Population:
+    path = Path(path)
+    mpath = path / MANIFEST
+    if not mpath.exists():
+        raise CheckpointError(f"{path}: not a population (no {MANIFEST}; was its training finished?)")
+    try:
+        manifest = json.loads(mpath.read_text())
+        net = NetConfig.from_dict(manifest["net"])
+        members = [Member(**m) for m in manifest["members"]]
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{mpath}: malformed manifest ({type(e).__name__}: {e})") from None
+    meta, leaves, _ = read_checkpoint(path / PARAMS)
+    if meta.get("members") != len(members):
+        raise CheckpointError(f"{path}: params hold {meta.get('members')} members, the manifest lists {len(members)}")
+    # A template of the right structure: one member's params, stacked.
+    template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), _dummy_obs(manifest),
+                                   jnp.ones(1, bool))
+    template = jax.tree.map(lambda p: jnp.zeros((len(members), *p.shape), p.dtype), template)
+    params, _ = load_checkpoint(path / PARAMS, template)
+    return Population(path, manifest["method"], manifest["layout"], manifest["dynamics"], int(manifest["horizon"]),
+                      net, members, params, manifest)
+
+
+def _dummy_obs(manifest: dict):
+    from gamma_coop.overcooked import load_layout
+    from gamma_coop.overcooked.env import FEATURIZED_SIZE, LOSSLESS_CHANNELS
+    if manifest["net"]["obs"] == "featurized":
+        return jnp.zeros((1, FEATURIZED_SIZE))
+    layout = load_layout(manifest["layout"])
+    return jnp.zeros((1, layout.width, layout.height, LOSSLESS_CHANNELS))
