@@ -18,7 +18,11 @@ app = typer.Typer(help="GAMMA: learning to cooperate with humans using generativ
 data_app = typer.Typer(help="Trajectory data: the 2019 human trials and trajectory files.", no_args_is_help=True)
 bench_app = typer.Typer(help="Benchmarks, printed beside their anchors in the same run.", no_args_is_help=True)
 app.add_typer(data_app, name="data")
+train_app = typer.Typer(help="Train partner populations: self-play, FCP, MEP, CoMeDi.", no_args_is_help=True)
+eval_app = typer.Typer(help="Evaluate agents: a pair (both seats), or a population's cross-play matrix.")
 app.add_typer(bench_app, name="bench")
+app.add_typer(train_app, name="train")
+app.add_typer(eval_app, name="eval")
 
 console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
 err_console = Console(stderr=True, soft_wrap=True)
@@ -163,6 +167,204 @@ def demo(out: Path = typer.Option(Path("out"), help="folder for the demo GIF")):
                   f"{'verified' if ok else 'MISMATCHED'}; trajectories in {out / 'data'}; GIF {out / 'human_trial.gif'}")
     if not ok:
         raise typer.Exit(1)
+
+
+# ------------------------------------------------------------------------------------------- training
+_LAYOUT = typer.Option("cramped_room", help="layout name or .layout path")
+_PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | paper (the paper's networks and sizes)")
+_SEED = typer.Option(0, help="random seed")
+_RESUME = typer.Option(False, help="continue the run in --out from its last checkpoint")
+_STEPS = typer.Option(None, min=1, help="env steps per run (default: the preset's)")
+
+
+def _check_preset(preset: str) -> None:
+    from gamma_coop.populations.presets import PRESETS
+    if preset not in PRESETS:
+        _fail(f"--preset must be one of {', '.join(PRESETS)}, not {preset!r}")
+
+
+def _population_summary(pop, wall_s: float) -> None:
+    table = Table("member", "checkpoint", "env steps", "self-play return", "held out",
+                  title=f"{pop.method} population on {pop.layout} ({pop.dynamics} dynamics): {pop.path}")
+    for m in pop.members:
+        table.add_row(m.id, m.checkpoint, f"{m.env_steps:,}", f"{m.train_return:.1f}", "yes" if m.heldout else "")
+    console.print(table)
+    console.print(f"[bold]done in {wall_s:.0f} s[/]; load it with gamma_coop.populations.load_population"
+                  f"({str(pop.path)!r}); cross-play: gamma eval crossplay {pop.path}")
+
+
+def _train_population(method: str, layout: str, preset: str, seed: int, out: Path, resume: bool, runs: int,
+                      heldout: int, steps: Optional[int], alpha: float = 0.0) -> None:
+    from gamma_coop.populations.selfplay import PopulationJob, train_population
+    from gamma_coop.rl.checkpoint import CheckpointError
+    _check_preset(preset)
+    _env(layout, None)
+    checkpoints = ("init", "mid", "final") if method == "fcp" else ("final",)
+    job = PopulationJob(method, layout, preset, seed, runs, heldout, checkpoints, steps, alpha)
+    start = time.perf_counter()
+    try:
+        pop, _ = train_population(job, out, resume=resume, console=err_console)
+    except (CheckpointError, ValueError) as err:
+        _fail(str(err))
+    _population_summary(pop, time.perf_counter() - start)
+
+
+@train_app.command("selfplay")
+def train_selfplay(layout: str = _LAYOUT, preset: str = _PRESET, seed: int = _SEED,
+                   out: Path = typer.Option(Path("runs/selfplay"), help="output directory"), resume: bool = _RESUME,
+                   seeds: int = typer.Option(1, min=1, help="independent seeds, trained together"),
+                   steps: Optional[int] = _STEPS):
+    """Self-play PPO (both seats one policy); the final policy of each seed becomes a member."""
+    _train_population("selfplay", layout, preset, seed, out, resume, seeds, 0, steps)
+
+
+@train_app.command("fcp")
+def train_fcp(layout: str = _LAYOUT, preset: str = _PRESET, seed: int = _SEED,
+              out: Path = typer.Option(Path("runs/fcp"), help="output directory"), resume: bool = _RESUME,
+              seeds: Optional[int] = typer.Option(None, min=2, help="seeds (default: 5 quick, 10 paper)"),
+              heldout: Optional[int] = typer.Option(None, min=0, help="seeds held out as evaluation partners "
+                                                    "(default: 1 quick, 2 paper)"),
+              steps: Optional[int] = _STEPS):
+    """FCP: self-play seeds, each kept at init / mid / final; some seeds held out for evaluation."""
+    quick = preset == "quick"
+    _train_population("fcp", layout, preset, seed, out, resume, seeds or (5 if quick else 10),
+                      heldout if heldout is not None else (1 if quick else 2), steps)
+
+
+@train_app.command("mep")
+def train_mep(layout: str = _LAYOUT, preset: str = _PRESET, seed: int = _SEED,
+              out: Path = typer.Option(Path("runs/mep"), help="output directory"), resume: bool = _RESUME,
+              members: Optional[int] = typer.Option(None, min=2, help="members (default: 4 quick, 8 paper)"),
+              alpha: float = typer.Option(0.01, min=0.0, help="population-entropy bonus weight"),
+              steps: Optional[int] = _STEPS):
+    """MEP stage 1: members trained together with the population-entropy bonus."""
+    _train_population("mep", layout, preset, seed, out, resume, members or (4 if preset == "quick" else 8), 0,
+                      steps, alpha)
+
+
+@train_app.command("comedi")
+def train_comedi_cmd(layout: str = _LAYOUT, preset: str = _PRESET, seed: int = _SEED,
+                     out: Path = typer.Option(Path("runs/comedi"), help="output directory"), resume: bool = _RESUME,
+                     conventions: Optional[int] = typer.Option(None, min=1,
+                                                               help="conventions (default: 4 quick, 8 paper)"),
+                     steps: Optional[int] = typer.Option(None, min=1, help="env steps per convention"),
+                     xp_weight: float = typer.Option(0.25, help="weight of the cross-play minimisation"),
+                     mp_weight: float = typer.Option(1.0, help="weight of the mixed-play term")):
+    """CoMeDi: conventions one after another, each unlike the earlier ones but able to finish mixed play."""
+    from gamma_coop.populations.comedi import ComediJob, train_comedi
+    from gamma_coop.rl.checkpoint import CheckpointError
+    _check_preset(preset)
+    _env(layout, None)
+    job = ComediJob(layout, preset, seed, conventions or (4 if preset == "quick" else 8), steps, xp_weight, mp_weight)
+    start = time.perf_counter()
+    try:
+        pop = train_comedi(job, out, resume=resume, console=err_console)
+    except (CheckpointError, ValueError) as err:
+        _fail(str(err))
+    _population_summary(pop, time.perf_counter() - start)
+
+
+# ------------------------------------------------------------------------------------------ evaluation
+def _load_agent(spec: str):
+    """'DIR' (the member with the best self-play return) or 'DIR:MEMBER_ID' -> (population, member index)."""
+    from gamma_coop.populations.artifact import load_population
+    from gamma_coop.rl.checkpoint import CheckpointError
+    path, _, member = spec.partition(":") if not Path(spec).exists() else (spec, "", "")
+    try:
+        pop = load_population(Path(path))
+    except CheckpointError as err:
+        _fail(str(err))
+    ids = [m.id for m in pop.members]
+    if member:
+        if member not in ids:
+            _fail(f"{path}: no member {member!r}; members are {', '.join(ids)}")
+        return pop, ids.index(member)
+    finals = [i for i, m in enumerate(pop.members) if m.checkpoint == "final" and not m.heldout] or list(range(len(ids)))
+    return pop, max(finals, key=lambda i: pop.members[i].train_return)
+
+
+@eval_app.callback(invoke_without_command=True)
+def eval_pair(ctx: typer.Context,
+              a: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
+              b: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
+              episodes: int = typer.Option(50, min=2, help="episodes per seat order"),
+              gif: Optional[Path] = typer.Option(None, help="also write a GIF of one episode (a in seat 0)"),
+              seed: int = _SEED):
+    """Pair agent A with agent B in both seat orders: mean +- standard error of the sparse return."""
+    if ctx.invoked_subcommand is not None:
+        return
+    if a is None or b is None:
+        _fail("give --a and --b (population dirs or DIR:MEMBER_ID), or a subcommand: gamma eval crossplay DIR")
+    import jax
+
+    from gamma_coop.evaluation import Agent, evaluate_pair
+    pop_a, ia = _load_agent(a)
+    pop_b, ib = _load_agent(b)
+    if pop_a.layout != pop_b.layout or pop_a.dynamics != pop_b.dynamics:
+        _fail(f"the agents were trained on different games: {pop_a.layout}/{pop_a.dynamics} vs "
+              f"{pop_b.layout}/{pop_b.dynamics}")
+    env = _env(pop_a.layout, pop_a.dynamics, pop_a.horizon)
+    agent_a, agent_b = (Agent(*pop.partner()) for pop in (pop_a, pop_b))
+    result = evaluate_pair(env, agent_a, agent_b, episodes, jax.random.PRNGKey(seed), ia, ib)
+    name_a, name_b = f"{pop_a.path}:{pop_a.members[ia].id}", f"{pop_b.path}:{pop_b.members[ib].id}"
+    console.print(f"{name_a} + {name_b} on {env.layout.name}: {result.mean:.1f} +- {result.se:.1f} "
+                  f"(a in seat 0: {result.by_seat[0]:.1f}, seat 1: {result.by_seat[1]:.1f}; "
+                  f"{2 * episodes} episodes)")
+    if gif:
+        _episode_gif(env, agent_a, agent_b, ia, ib, gif, seed)
+
+
+def _episode_gif(env, agent_a, agent_b, ia: int, ib: int, path: Path, seed: int) -> None:
+    import jax
+    import numpy as np
+
+    from gamma_coop.evaluation import play
+    from gamma_coop.overcooked.render import write_gif
+    returns, _, (states, _) = play(env, agent_a, agent_b, np.array([[ia, ib]]), jax.random.PRNGKey(seed + 1),
+                                   record=True)
+    host = jax.tree.map(np.asarray, states)
+    frames = [jax.tree.map(lambda x, t=t: x[t, 0], host) for t in range(env.horizon)]
+    write_gif(env, frames, path)
+    console.print(f"wrote {path}: one episode, return {returns[0]:.0f}")
+
+
+@eval_app.command("crossplay")
+def eval_crossplay(population: Path = typer.Argument(..., help="population directory"),
+                   episodes: int = typer.Option(8, min=2, help="episodes per ordered pair"),
+                   out: Optional[Path] = typer.Option(None, help="folder for crossplay.png / .json "
+                                                      "(default: the population directory)"),
+                   seed: int = _SEED):
+    """Every ordered pair of members: the cross-play matrix as a table, a heat-map PNG and JSON."""
+    import jax
+    import numpy as np
+
+    from gamma_coop.evaluation import Agent, crossplay
+    from gamma_coop.evaluation.diversity import crossplay_gap, tomato_share
+    from gamma_coop.evaluation.plots import crossplay_heatmap
+    pop, _ = _load_agent(str(population))
+    env = _env(pop.layout, pop.dynamics, pop.horizon)
+    labels = [m.id + ("*" if m.heldout else "") for m in pop.members]
+    with _progress() as progress:
+        progress.add_task(f"cross-play of {len(labels)} members ({len(labels) ** 2 * episodes} episodes)", total=None)
+        mean, se, events = crossplay(env, Agent(*pop.partner()), len(labels), episodes, jax.random.PRNGKey(seed))
+    table = Table("seat 0 \\ seat 1", *labels, title=f"cross-play, {pop.method} on {pop.layout} "
+                  f"(mean sparse return, {episodes} episodes per pair; * held out)")
+    for i, label in enumerate(labels):
+        table.add_row(label, *[f"{x:.0f}" for x in mean[i]])
+    console.print(table)
+    finals = [i for i, m in enumerate(pop.members) if m.checkpoint == "final"]
+    gap = crossplay_gap(mean[np.ix_(finals, finals)])
+    share = tomato_share(events)
+    out = out or pop.path
+    png = crossplay_heatmap(mean, labels, out / "crossplay.png", f"{pop.method} {pop.layout}: cross-play")
+    record = {"members": labels, "mean": mean.tolist(), "se": se.tolist(), "episodes": episodes,
+              "crossplay_gap_final": gap, "tomato_share": [None if np.isnan(x) else float(x) for x in share]}
+    (out / "crossplay.json").write_text(json.dumps(record, indent=1))
+    console.print(f"cross-play gap of the final members (1 - cross-play / self-play): {gap:.2f}")
+    if np.nanmax(np.nan_to_num(share, nan=0.0)) > 0:
+        kinds = ["tomato" if x > 0.5 else "onion" for x in np.nan_to_num(share, nan=0.0)]
+        console.print("soup per member (self-play pottings): " + ", ".join(f"{l}={k}" for l, k in zip(labels, kinds)))
+    console.print(f"wrote {png} and {out / 'crossplay.json'}")
 
 
 @bench_app.command("env")
