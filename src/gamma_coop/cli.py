@@ -420,6 +420,58 @@ def bench_env(layouts: str = typer.Option("cramped_room,counter_circuit_o_1order
         console.print(f"wrote {json_out}")
 
 
+@bench_app.command("train")
+def bench_train(layouts: str = typer.Option("cramped_room", help="comma-separated layouts"),
+                target: float = typer.Option(200.0, help="mean sparse return to reach"),
+                max_steps: int = typer.Option(3_000_000, min=1, help="give up after this many env steps"),
+                seed: int = _SEED,
+                paper_net: bool = typer.Option(True, help="also time training steps/s with the paper's CNN + GRU"),
+                json_out: Optional[Path] = typer.Option(None, "--json", help="write one record per (impl, layout)")):
+    """Self-play to a target return: wall time and env steps, ours (quick preset) beside JaxMARL's IPPO."""
+    from gamma_coop.benchmarks import env_speed, train_speed
+    layout_list = [s for s in layouts.split(",") if s]
+    for name in layout_list:
+        _env(name, None)
+        if name not in env_speed.JAXMARL_LAYOUT:
+            _fail(f"{name}: JaxMARL has no such layout; choose from {', '.join(env_speed.JAXMARL_LAYOUT)}")
+    if not env_speed.jaxmarl_available():
+        _fail("jaxmarl is not importable: pip install --no-deps jaxmarl==0.2.0 && pip install 'gamma-coop[bench]'")
+    records = []
+    with _progress() as progress:
+        task = progress.add_task("training to the target", total=2 * len(layout_list) + paper_net)
+        for name in layout_list:
+            records.append(train_speed.gamma_selfplay(name, target, max_steps, seed=seed))
+            progress.advance(task)
+            records.append(train_speed.jaxmarl_ippo(name, target, max_steps, seed=seed))
+            progress.advance(task)
+        paper_sps = train_speed.paper_network_steps_per_s(layout_list[0]) if paper_net else None
+        progress.advance(task)
+    table = Table("layout", "impl", f"wall s to {target:.0f}", "steps to target", "compile s", "train steps/s",
+                  "last return", title="self-play to a target return (wall time includes compilation)")
+    for r in records:
+        table.add_row(r.layout, r.impl, f"{r.wall_s_to_200:.1f}" if r.wall_s_to_200 else "not reached",
+                      f"{r.steps_to_200:,}" if r.steps_to_200 else "-", f"{r.compile_s:.1f}",
+                      f"{r.steps_per_s:,.0f}", f"{r.final_return:.1f}")
+    console.print(table)
+    for name in layout_list:
+        ours, theirs = (next(r for r in records if r.layout == name and r.impl == impl) for impl in ("gamma", "jaxmarl"))
+        if ours.wall_s_to_200 and theirs.wall_s_to_200:
+            console.print(f"{name}: gamma / jaxmarl wall time to {target:.0f} = "
+                          f"[bold]{ours.wall_s_to_200 / theirs.wall_s_to_200:.2f}x[/] (target <= 0.5x)")
+        else:
+            console.print(f"{name}: ratio undefined, a run did not reach {target:.0f} within {max_steps:,} steps")
+    if paper_sps is not None:
+        console.print(f"paper network (CNN [32,64,32] + 64 + GRU 64, 16 envs x 400 steps, 15 epochs): "
+                      f"{paper_sps:,.0f} training env steps/s")
+    if json_out:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        rows = [dict(r.__dict__) for r in records]
+        if paper_sps is not None:  # beside, not instead of, the quick-preset number
+            rows[0]["paper_net_steps_per_s"] = paper_sps
+        json_out.write_text(json.dumps(rows, indent=1))
+        console.print(f"wrote {json_out}")
+
+
 def main():  # pragma: no cover
     app()
 

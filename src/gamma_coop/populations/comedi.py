@@ -29,7 +29,7 @@ from gamma_coop.populations.artifact import Member, Population, load_population,
 from gamma_coop.populations.presets import selfplay_config
 from gamma_coop.rl.checkpoint import load_checkpoint, save_checkpoint
 from gamma_coop.rl.loop import train_runs
-from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, Scenario, make_trainer
+from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, PPOConfig, Scenario, make_trainer
 
 CROSS_PLAY = EnvKind("crossplay", partner=True, reward_sign=-1.0, shaped=False, value_head=1)
 MIXED_PLAY = EnvKind("mixedplay", mixed=True, value_head=2)
@@ -46,9 +46,10 @@ class ComediJob:
     xp_weight: float = 0.25
     mp_weight: float = 1.0
     choose_every: int = 5               # calls between re-choosing pi_best
+    ppo: Optional[PPOConfig] = None     # replaces the preset's PPO configuration (tests, experiments)
 
     def ppo_config(self):
-        cfg = selfplay_config(self.preset, self.layout)
+        cfg = self.ppo or selfplay_config(self.preset, self.layout)
         steps = self.total_steps if self.total_steps is not None else 2 * cfg.total_steps
         return dataclasses.replace(cfg, total_steps=int(steps))
 

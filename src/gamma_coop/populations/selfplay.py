@@ -44,15 +44,16 @@ class PopulationJob:
     total_steps: Optional[int] = None  # per run; None = the preset's
     entropy_alpha: float = 0.0  # MEP's population-entropy weight
     snapshots: int = 20         # snapshots kept through training, for checkpoint selection
+    ppo: Optional[PPOConfig] = None  # replaces the preset's PPO configuration (tests, experiments)
 
     def ppo_config(self) -> PPOConfig:
-        cfg = selfplay_config(self.preset, self.layout)
+        cfg = self.ppo or selfplay_config(self.preset, self.layout)
         if self.total_steps is not None:
             cfg = dataclasses.replace(cfg, total_steps=int(self.total_steps))
         return cfg
 
     def to_dict(self) -> dict:
-        return {**dataclasses.asdict(self), "ppo": self.ppo_config().to_dict()}
+        return {**dataclasses.asdict(self), "checkpoints": list(self.checkpoints), "ppo": self.ppo_config().to_dict()}
 
 
 def population_entropy_bonus(net: PolicyNet, alpha: float):
@@ -126,3 +127,13 @@ def select_checkpoints(env: Overcooked, trainer, result: RunResult, job: Populat
     params = jax.tree.map(lambda *leaves: jnp.stack(leaves),
                           *[jax.tree.map(lambda x, run=run: x[run], snaps[s]) for s, run in chosen])
     return members, params
+
+
+def prioritised_probs(returns, power: float = 3.0, eps: float = 1e-6) -> np.ndarray:
+    """MEP stage 2's partner distribution: p_k proportional to rank(1 / (R_k + eps))^power, rank 1 for the
+    partner with the highest return, so the partners the Cooperator does worst with are drawn most."""
+    inv = 1.0 / (np.asarray(returns, np.float64) + eps)
+    ranks = np.empty(len(inv))
+    ranks[np.argsort(inv, kind="stable")] = np.arange(1, len(inv) + 1)
+    w = ranks ** power
+    return w / w.sum()

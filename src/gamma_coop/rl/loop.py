@@ -110,8 +110,12 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
             elapsed = time.perf_counter() - t0
             rate = (call + 1 - start_call) * steps_per_call / max(elapsed, 1e-9)
             returns = [r["return"] for r in rows]
-            progress.update(task, advance=1, stats=f"steps {rows[0]['env_steps']:,}  {rate:,.0f} steps/s  "
-                            f"return {np.mean(returns):.1f} (max {np.max(returns):.1f})")
+            stats = (f"steps {rows[0]['env_steps']:,}  {rate:,.0f} steps/s  "
+                     f"return {np.mean(returns):.1f} (max {np.max(returns):.1f})")
+            progress.update(task, advance=1, stats=stats)
+            if not console.is_terminal:  # logs get a line per call instead of a live bar
+                eta = elapsed / (call + 1 - start_call) * (cfg.num_calls - call - 1)
+                console.print(f"{label}: call {call + 1}/{cfg.num_calls}  {stats}  ETA {eta:.0f} s")
     snapshots = sorted(snap_dir.glob("*.npz")) if snapshot_every else []
     return RunResult(runner, history, snapshots, time.perf_counter() - t0, start_call)
 

@@ -317,18 +317,6 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         return (runner, partner_params, bonus_params), transition
 
     # ----------------------------------------------------------------------------------- learning
-    def gae(values, rewards, dones, last_value):
-        def body(carry, x):
-            next_adv, next_value = carry
-            value, reward, done = x
-            live = 1.0 - done[:, None]
-            delta = reward + cfg.gamma * next_value * live - value
-            adv = delta + cfg.gamma * cfg.gae_lambda * live * next_adv
-            return (adv, value), adv
-        _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (values, rewards, dones),
-                              reverse=True)
-        return adv, adv + values
-
     def unroll(params, hidden0, obs, first):
         """Logits and all value heads of sequences [L, N, ...] from their start state hidden0 [N, H]."""
         if not cfg.net.gru:
@@ -359,7 +347,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
             clipped = old_value + jnp.clip(value - old_value, -cfg.clip_eps, cfg.clip_eps)
             vl = 0.5 * jnp.maximum(jnp.square(value - target), jnp.square(clipped - target))
         else:
-            vl = optax.huber_loss(value, target, cfg.huber_delta)
+            vl = optax.huber_loss(value, target, delta=cfg.huber_delta)
         w = batch["weight"]
         denom = jnp.maximum(jnp.sum(batch["mask"]), 1.0)
         mean = lambda x: jnp.sum(w * x) / denom
@@ -375,7 +363,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         _, _, last_value = policy_step(runner.params, runner.hidden, obs_now, runner.first)
         stats = runner.value_stats
         advantage, target = gae(value_denorm(stats, traj["value"]), traj["reward"], traj["done"].astype(jnp.float32),
-                                value_denorm(stats, last_value))
+                                value_denorm(stats, last_value), cfg.gamma, cfg.gae_lambda)
         if cfg.value_norm:
             stats = _update_value_stats(stats, target, traj["trains"])
         mask = traj["trains"].astype(jnp.float32)  # [T, E, 2]
@@ -427,6 +415,20 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         return runner, metrics
 
     return Trainer(cfg, env, scenario, net, init, train)
+
+
+def gae(values, rewards, dones, last_value, gamma: float, lam: float):
+    """Generalised advantage estimates and value targets. values/rewards [T, E, 2], dones [T, E] (the
+    transition ended its episode), last_value [E, 2] the value of the state after the last transition."""
+    def body(carry, x):
+        next_adv, next_value = carry
+        value, reward, done = x
+        live = 1.0 - done[:, None]
+        delta = reward + gamma * next_value * live - value
+        adv = delta + gamma * lam * live * next_adv
+        return (adv, value), adv
+    _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (values, rewards, dones), reverse=True)
+    return adv, adv + values
 
 
 def _episode_metrics(traj, kinds, num_kinds, num_partners):
