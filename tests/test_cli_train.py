@@ -1,0 +1,26 @@
+"""The training and evaluation commands: wrong arguments get one clear message."""
+
+from typer.testing import CliRunner
+
+from gamma_coop.cli import app
+
+runner = CliRunner()
+
+
+def _err(result):
+    return result.output + (result.stderr if hasattr(result, "stderr") else "")
+
+
+def test_bad_preset_and_layout_are_refused(tmp_path):
+    r = runner.invoke(app, ["train", "selfplay", "--preset", "huge", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "--preset must be one of quick, paper" in _err(r)
+    r = runner.invoke(app, ["train", "fcp", "--layout", "no_such_layout", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "no_such_layout" in _err(r)
+    assert not (tmp_path / "x").exists()
+
+
+def test_eval_needs_two_agents_and_real_populations(tmp_path):
+    r = runner.invoke(app, ["eval", "--a", str(tmp_path)])
+    assert r.exit_code == 2 and "give --a and --b" in _err(r)
+    r = runner.invoke(app, ["eval", "crossplay", str(tmp_path)])
+    assert r.exit_code == 2 and "not a population" in _err(r)
