@@ -461,7 +461,7 @@ def bench_train(layouts: str = typer.Option("cramped_room", help="comma-separate
         else:
             console.print(f"{name}: ratio undefined, a run did not reach {target:.0f} within {max_steps:,} steps")
     if paper_sps is not None:
-        console.print(f"paper network (CNN [32,64,32] + 64 + GRU 64, 16 envs x 400 steps, 15 epochs): "
+        console.print(f"paper network (CNN [32,64,32] + 64 + GRU 64, 8 envs x 400 steps, 15 epochs): "
                       f"{paper_sps:,.0f} training env steps/s")
     if json_out:
         json_out.parent.mkdir(parents=True, exist_ok=True)

@@ -177,12 +177,13 @@ def jaxmarl_ippo(layout: str, target: float, max_steps: int, seed: int = 0, upda
     return TrainRecord("jaxmarl", layout, *out, target)
 
 
-def paper_network_steps_per_s(layout: str, calls: int = 2) -> float:
-    """Training env steps/s (rollout + SGD) of self-play with the paper's CNN + GRU policy."""
+def paper_network_steps_per_s(layout: str, calls: int = 1, num_envs: int = 8) -> float:
+    """Training env steps/s (rollout + SGD, the paper's 15 epochs) of self-play with the paper's CNN + GRU
+    policy, on `num_envs` envs x 400 steps (the paper's 200 envs take minutes per update on a CPU)."""
     from gamma_coop.overcooked import Overcooked
     from gamma_coop.populations.presets import paper_cooperator_config
     from gamma_coop.rl.ppo import make_trainer
-    cfg = dataclasses.replace(paper_cooperator_config(), num_envs=16, updates_per_call=1)
+    cfg = dataclasses.replace(paper_cooperator_config(), num_envs=num_envs, updates_per_call=1)
     trainer = make_trainer(cfg, Overcooked(layout))
     init, train = jax.jit(trainer.init), jax.jit(lambda r: trainer.train(r))
     runner = init(jax.random.PRNGKey(0))
