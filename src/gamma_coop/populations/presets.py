@@ -21,9 +21,6 @@ PRESETS = ("quick", "paper")
 
 QUICK_NET = NetConfig(torso="mlp", obs="featurized", hidden=(64, 64), activation="tanh")
 COUNTER_PASSING_LAYOUTS = ("forced_coordination",)
-# Layouts whose first delivery takes long to discover: more steps, and shaping that lasts until it is found
-# (with the default 1M-step shaping, counter circuit self-play learns to pot but never to serve).
-QUICK_BUDGETS = {"counter_circuit_o_1order": (4_000_000, 3_000_000)}  # total steps, shaping horizon
 PAPER_NET = NetConfig(torso="cnn", obs="lossless", hidden=(64,), channels=(32, 64, 32), gru=64, activation="relu")
 
 
@@ -39,9 +36,8 @@ def quick_net(layout: str = "cramped_room") -> NetConfig:
 def selfplay_config(preset: str = "quick", layout: str = "cramped_room") -> PPOConfig:
     _check(preset)
     if preset == "quick":
-        total, shaping = QUICK_BUDGETS.get(layout, (1_500_000, 1_000_000))
-        return PPOConfig(num_envs=32, num_steps=128, total_steps=total, epochs=4, minibatches=4, lr=2e-3,
-                         shaping_horizon=shaping, updates_per_call=10, net=quick_net(layout))
+        return PPOConfig(num_envs=32, num_steps=128, total_steps=1_500_000, epochs=4, minibatches=4, lr=2e-3,
+                         shaping_horizon=1_000_000, updates_per_call=10, net=quick_net(layout))
     return PPOConfig(num_envs=200, num_steps=400, total_steps=20_000_000, epochs=15, minibatches=4, lr=5e-4,
                      shaping_horizon=10_000_000, updates_per_call=1,
                      net=dataclasses.replace(PAPER_NET, gru=0))
