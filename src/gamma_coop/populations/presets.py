@@ -3,8 +3,10 @@
 Quick self-play: separate 64-64 tanh MLPs (actor, critic) on the 96 featurized values, 32 envs x 128 steps per
 update, lr 2e-3. On cramped_room that reaches a mean sparse return of 200 in ~0.4M env steps, about twice as
 fast in wall time as the same MLP on the flattened 520-value lossless grid (whose first layer is 90% of the
-compute). The featurized encoding cannot see objects on counters (overcooked_ai's quirk), so on layouts that
-are won by passing items over counters (forced_coordination) the quick net reads the lossless grid instead.
+compute). The featurized encoding cannot see objects on counters (overcooked_ai's quirk): on forced_coordination
+(won by passing items over counters) and counter_circuit (where featurized self-play learned to pick up soups
+and park them on counters, never serving one in 4M steps, while the lossless grid serves 150+ by 1.5M) the
+quick net reads the lossless grid instead.
 Paper: CNN [32, 64, 32] + 64 + GRU 64 (ReLU), 200 envs x 400 steps, 15 epochs, lr 5e-4 (the appendix table).
 Paper: CNN [32, 64, 32] + 64 + GRU 64 (ReLU), 200 envs x 400 steps, 15 epochs, lr 5e-4 (the appendix table);
 population members are feed-forward (the official code's self-play agents use a CNN without a GRU).
@@ -20,7 +22,7 @@ from gamma_coop.rl.ppo import PPOConfig
 PRESETS = ("quick", "paper")
 
 QUICK_NET = NetConfig(torso="mlp", obs="featurized", hidden=(64, 64), activation="tanh")
-COUNTER_PASSING_LAYOUTS = ("forced_coordination",)
+LOSSLESS_LAYOUTS = ("forced_coordination", "counter_circuit_o_1order")
 PAPER_NET = NetConfig(torso="cnn", obs="lossless", hidden=(64,), channels=(32, 64, 32), gru=64, activation="relu")
 
 
@@ -30,7 +32,7 @@ def _check(preset: str) -> None:
 
 
 def quick_net(layout: str = "cramped_room") -> NetConfig:
-    return dataclasses.replace(QUICK_NET, obs="lossless") if layout in COUNTER_PASSING_LAYOUTS else QUICK_NET
+    return dataclasses.replace(QUICK_NET, obs="lossless") if layout in LOSSLESS_LAYOUTS else QUICK_NET
 
 
 def selfplay_config(preset: str = "quick", layout: str = "cramped_room") -> PPOConfig:
