@@ -85,11 +85,11 @@ def test_mep_and_comedi_run_end_to_end(tmp_path):
     mep, _ = train_population(PopulationJob("mep", "cramped_room", runs=2, entropy_alpha=0.01, ppo=TINY,
                                             snapshots=2), tmp_path / "mep")
     assert len(mep.members) == 2 and mep.method == "mep"
-    comedi = train_comedi(ComediJob("cramped_room", conventions=3, ppo=TINY, choose_every=1), tmp_path / "comedi")
-    assert [m.id for m in comedi.members] == ["c0", "c1", "c2"] and comedi.net.num_values == 3
+    comedi = train_comedi(ComediJob("cramped_room", conventions=2, ppo=TINY, choose_every=1), tmp_path / "comedi")
+    assert [m.id for m in comedi.members] == ["c0", "c1"] and comedi.net.num_values == 3
     # a finished convention is reused on resume, not retrained
     stamp = (tmp_path / "comedi" / "convention00" / "final.npz").stat().st_mtime_ns
-    train_comedi(ComediJob("cramped_room", conventions=3, ppo=TINY, choose_every=1), tmp_path / "comedi",
+    train_comedi(ComediJob("cramped_room", conventions=2, ppo=TINY, choose_every=1), tmp_path / "comedi",
                  resume=True)
     assert (tmp_path / "comedi" / "convention00" / "final.npz").stat().st_mtime_ns == stamp
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Callable
 
 import jax
@@ -33,8 +34,10 @@ def select_identity(params, index):
     return jax.tree.map(lambda p: p[index], params)
 
 
+@functools.lru_cache(maxsize=None)
 def policy_partner(net: NetConfig, num_identities: int, greedy: bool = False, name: str = "policy") -> Partner:
-    """Members of a population (stacked PolicyNet params), sampling from their policy (or its argmax)."""
+    """Members of a population (stacked PolicyNet params), sampling from their policy (or its argmax).
+    Cached: jitted rollouts take the Partner as a static argument, so an equal one must be the same object."""
     module = PolicyNet(net)
 
     def init(params, key):
