@@ -25,11 +25,6 @@ class Agent:
     params: object
 
 
-def _observe(env: Overcooked, kind: str, states):
-    from gamma_coop.nets.policy import NetConfig
-    return jax.vmap(lambda s: observe(env, NetConfig(obs=kind), s))(states)
-
-
 @functools.partial(jax.jit, static_argnums=(0, 1, 3, 5))
 def _play(env: Overcooked, partner0: Partner, params0, partner1: Partner, params1, record: bool, ids, key):
     """ids [E, 2]: identity of seat 0 (in partner0) and seat 1 (in partner1). One episode per env."""
@@ -49,7 +44,7 @@ def _play(env: Overcooked, partner0: Partner, params0, partner1: Partner, params
         actions, new_pstates = [], []
         for seat, (p, sp, ps, k) in enumerate(zip(partners, seat_params, pstates, jax.random.split(k_act, 2))):
             if p.obs not in cache:
-                cache[p.obs] = _observe(env, p.obs, states)
+                cache[p.obs] = observe(env, p.obs, states)
             a, ps = jax.vmap(p.act)(sp, ps, cache[p.obs][:, seat], jax.random.split(k, E))
             actions.append(a)
             new_pstates.append(ps)

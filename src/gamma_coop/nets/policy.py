@@ -100,6 +100,8 @@ class PolicyNet(nn.Module):
         return jnp.zeros((batch, self.cfg.hidden_size), jnp.float32)
 
 
-def observe(env, cfg: NetConfig, state) -> jax.Array:
-    """Both players' observations [2, ...] of one state, in the encoding the network reads."""
-    return env.lossless_obs(state) if cfg.obs == "lossless" else env.featurized_obs(state)
+def observe(env, encoding: str, states) -> jax.Array:
+    """Both players' observations [E, 2, ...] of a batch of states [E], in `encoding` ("lossless" or
+    "featurized", a NetConfig.obs or Partner.obs)."""
+    one = env.lossless_obs if encoding == "lossless" else env.featurized_obs
+    return jax.vmap(one)(states)

@@ -17,7 +17,7 @@ import numpy as np
 import gamma_coop
 from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.partners import Partner, policy_partner
-from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, read_checkpoint, save_checkpoint
+from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
 
 MANIFEST = "manifest.json"
 PARAMS = "params.npz"
@@ -95,14 +95,13 @@ def load_population(path: Path) -> Population:
         members = [Member(**m) for m in manifest["members"]]
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{mpath}: malformed manifest ({type(e).__name__}: {e})") from None
-    meta, leaves, _ = read_checkpoint(path / PARAMS)
-    if meta.get("members") != len(members):
-        raise CheckpointError(f"{path}: params hold {meta.get('members')} members, the manifest lists {len(members)}")
     # A template of the right structure: one member's params, stacked.
     template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), _dummy_obs(manifest),
                                    jnp.ones(1, bool))
     template = jax.tree.map(lambda p: jnp.zeros((len(members), *p.shape), p.dtype), template)
-    params, _ = load_checkpoint(path / PARAMS, template)
+    params, meta = load_checkpoint(path / PARAMS, template)
+    if meta.get("members") != len(members):
+        raise CheckpointError(f"{path}: params hold {meta.get('members')} members, the manifest lists {len(members)}")
     return Population(path, manifest["method"], manifest["layout"], manifest["dynamics"], int(manifest["horizon"]),
                       net, members, params, manifest)
 

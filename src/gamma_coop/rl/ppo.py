@@ -194,9 +194,6 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
     partner_slots = 2 if any_mixed else 1  # partner acts in slot B, and in slot A too under mixed play
     train_env = Overcooked(env.layout, env.dynamics, cfg.horizon, random_start_pos=cfg.random_start)
 
-    def observe_all(kind, states):
-        return jax.vmap(lambda s: observe(env, dataclasses.replace(cfg.net, obs=kind), s))(states)
-
     def by_slot(x, seat):  # [E, 2(seat), ...] -> [E, 2(slot), ...]
         return jnp.where((seat == 0).reshape(-1, 1, *([1] * (x.ndim - 2))), x, x[:, ::-1])
 
@@ -221,7 +218,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         k_params, k_env, k_ep, k_run = jax.random.split(key, 4)
         env_state = jax.vmap(train_env.reset)(jax.random.split(k_env, E))
         # Shapes only: tracing the observation here would add its whole graph to init's compile time.
-        obs = jax.eval_shape(lambda s: observe_all(cfg.net.obs, s)[:, 0], env_state)
+        obs = jax.eval_shape(lambda s: observe(env, cfg.net.obs, s)[:, 0], env_state)
         params = net.init(k_params, net.initial_hidden(E), jnp.zeros(obs.shape, obs.dtype), jnp.ones(E, bool))
         if partner is not None:
             probs = jnp.full(partner.num_identities, 1.0 / partner.num_identities)
@@ -259,7 +256,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         key, k_act, k_partner, k_coin, k_env, k_ep = jax.random.split(runner.key, 6)
         states = runner.env_state
         t = states.timestep
-        obs_cache = {cfg.net.obs: observe_all(cfg.net.obs, states)}
+        obs_cache = {cfg.net.obs: observe(env, cfg.net.obs, states)}
         obs = by_slot(obs_cache[cfg.net.obs], runner.seat)
         hidden, logits, value = policy_step(runner.params, runner.hidden, obs, runner.first)
         learner_action = jax.random.categorical(k_act, logits)
@@ -271,7 +268,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         action = learner_action
         if partner is not None:
             if partner.obs not in obs_cache:
-                obs_cache[partner.obs] = observe_all(partner.obs, states)
+                obs_cache[partner.obs] = observe(env, partner.obs, states)
             pobs = by_slot(obs_cache[partner.obs], runner.seat)[:, 2 - partner_slots:]
             keys = jax.random.split(k_partner, E * partner_slots).reshape(E, partner_slots, -1)
 
@@ -359,7 +356,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         runner, partner_params, bonus_params = carry
         (runner, partner_params, bonus_params), traj = jax.lax.scan(
             env_step, (runner, partner_params, bonus_params), None, T)
-        obs_now = by_slot(observe_all(cfg.net.obs, runner.env_state), runner.seat)
+        obs_now = by_slot(observe(env, cfg.net.obs, runner.env_state), runner.seat)
         _, _, last_value = policy_step(runner.params, runner.hidden, obs_now, runner.first)
         stats = runner.value_stats
         advantage, target = gae(value_denorm(stats, traj["value"]), traj["reward"], traj["done"].astype(jnp.float32),
