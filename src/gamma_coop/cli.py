@@ -478,3 +478,379 @@ def main():  # pragma: no cover
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
+
+
+# ------------------------------------------------------------------- partner models: data, BC, the VAE
+vae_app = typer.Typer(help="The GAMMA VAE: human-adaptive fine-tuning, evaluation, VAE partners, latent space.",
+                      no_args_is_help=True)
+app.add_typer(vae_app, name="vae")
+_DATA = typer.Option(..., help="trajectory file, or human:train / human:test (the 2019 trials)")
+
+# Published BC + human-proxy returns over 400 steps (Carroll et al. 2019; the GAMMA issue tracker's summary).
+PUBLISHED_BC_PROXY = {"cramped_room": (81, 93), "asymmetric_advantages": (69, 109), "coordination_ring": (45, 47),
+                      "forced_coordination": (22, 25), "counter_circuit_o_1order": (27, 28)}
+
+
+def _load_data(spec: str, layout: Optional[str] = None, split: Optional[str] = None):
+    """(trajectories of one layout, description) from a data spec; exits with one message when unusable."""
+    from gamma_coop.data import TrajectoryFileError, load_trajectories
+    from gamma_coop.data import human
+    try:
+        if spec.startswith("human:"):
+            part = spec.partition(":")[2]
+            if part not in human.SPLITS:
+                _fail(f"{spec}: the human data has splits {', '.join(human.SPLITS)}")
+            trajectories = human.human_trajectories(part, layout)
+        else:
+            trajectories = load_trajectories(spec)
+    except (FileNotFoundError, TrajectoryFileError, human.HumanDataError) as err:
+        _fail(str(err))
+    if layout is not None:
+        trajectories = [t for t in trajectories if t.layout == layout or t.meta.get("data_layout") == layout]
+    if split is not None:
+        trajectories = [t for t in trajectories if t.meta.get("split") == split]
+    layouts_found = sorted({t.layout for t in trajectories})
+    if not trajectories:
+        _fail(f"{spec}: no trajectories" + (f" of layout {layout}" if layout else "")
+              + (f" in split {split!r}" if split else ""))
+    if len(layouts_found) > 1:
+        _fail(f"{spec} holds several layouts ({', '.join(layouts_found)}); pick one with --layout")
+    return trajectories, spec + (f" [{split}]" if split else "")
+
+
+def _sequences(trajectories):
+    from gamma_coop.data.sequences import to_sequences
+    return to_sequences(trajectories)
+
+
+@data_app.command("collect")
+def data_collect(population: Path = typer.Option(..., help="population directory"),
+                 episodes: int = typer.Option(400, min=1, help="episodes among the training members"),
+                 heldout_episodes: Optional[int] = typer.Option(None, min=0, help="episodes among the held-out "
+                                                                "members (default: a quarter of --episodes)"),
+                 out: Path = typer.Option(..., help="trajectory file to write (.npz)"),
+                 force: bool = typer.Option(False, help="overwrite --out if it exists"),
+                 seed: int = _SEED):
+    """Joint trajectories of a population: every ordered pair of members (self-pairs too), stochastic actions.
+    Held-out members play among themselves for the validation / test split (meta split = heldout)."""
+    import jax
+    import numpy as np
+
+    from gamma_coop.data import save_trajectories
+    from gamma_coop.data.collect import collect
+    from gamma_coop.evaluation import Agent
+    from gamma_coop.progress import track
+    if out.exists() and not force:
+        _fail(f"{out} exists; pass --force to overwrite it or choose another file")
+    pop, _ = _load_agent(str(population))
+    env = _env(pop.layout, pop.dynamics, pop.horizon)
+    start = time.perf_counter()
+    plan = [("train", episodes), ("heldout", episodes // 4 if heldout_episodes is None else heldout_episodes)]
+    trajectories, rows = [], []
+    for split, count in plan:
+        members = pop.indices(split)
+        if count == 0 or len(members) == 0:
+            continue
+        agent = Agent(*pop.partner(split))
+        with track(f"collect {split}", count, "episodes", console=err_console) as update:
+            got = collect(env, agent, [pop.members[i].id for i in members], count,
+                          jax.random.fold_in(jax.random.PRNGKey(seed), len(trajectories)),
+                          meta={"source": f"population:{pop.path}", "method": pop.method, "split": split},
+                          progress=lambda n: update(f"{n} episodes", advance=n))
+        trajectories += got
+        returns = np.array([t.rewards.sum() for t in got])
+        rows.append((split, len(members), len(got), returns.mean()))
+    save_trajectories(out, trajectories, extra={"population": str(pop.path), "method": pop.method})
+    table = Table("split", "members", "episodes", "mean return", title=f"{out}: {pop.method} on {pop.layout}")
+    for split, m, n, r in rows:
+        table.add_row(split, str(m), str(n), f"{r:.1f}")
+    console.print(table)
+    console.print(f"[bold]done in {time.perf_counter() - start:.0f} s[/]: {out} ({out.stat().st_size / 1e6:.2f} MB, "
+                  f"{sum(len(t) for t in trajectories):,} steps)")
+
+
+def _train_bc(trajectories, source: str, out: Path, seed: int, max_epochs: int, unstuck_steps: int):
+    import numpy as np
+
+    from gamma_coop.partners.bc import BCConfig, bc_samples, save_bc, split_sequences, train_bc
+    from gamma_coop.progress import track
+    seqs = _sequences(trajectories)
+    cfg = BCConfig(max_epochs=max_epochs, unstuck_steps=unstuck_steps, seed=seed)
+    obs, actions, sequence = bc_samples(seqs, cfg.obs)
+    try:
+        is_val = split_sequences(sequence, cfg.val_fraction, np.random.default_rng(seed))
+    except ValueError as err:
+        _fail(f"{source}: {err}")
+    with track(f"bc {seqs.env.layout.name}", cfg.max_epochs, "epochs", console=err_console) as update:
+        result = train_bc(obs, actions, is_val, cfg,
+                          progress=lambda h: update(f"val loss {h['val_loss']:.3f} acc {h['val_accuracy']:.3f}"))
+    save_bc(out, result, cfg, seqs, source)
+    return result
+
+
+@train_app.command("bc")
+def train_bc_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, help="only this layout's trajectories"),
+                 split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this"),
+                 out: Path = typer.Option(Path("runs/bc"), help="output directory (a one-member population)"),
+                 max_epochs: int = typer.Option(100, min=1), seed: int = _SEED,
+                 unstuck_steps: int = typer.Option(3, min=0, help="play-time unstuck rule (0 = off)")):
+    """Behaviour cloning on any trajectory data: MLP (64, 64) on featurized observations, early stopping."""
+    trajectories, source = _load_data(data, layout, split)
+    start = time.perf_counter()
+    r = _train_bc(trajectories, source, out, seed, max_epochs, unstuck_steps)
+    console.print(f"[bold]done in {time.perf_counter() - start:.0f} s[/]: {out}  ({len(trajectories)} trajectories, "
+                  f"{r.train_steps:,} train / {r.val_steps:,} validation steps; best epoch {r.best_epoch + 1} of "
+                  f"{len(r.history)}: validation loss {r.val_loss:.3f}, accuracy {r.val_accuracy:.3f})")
+
+
+@train_app.command("bc-human")
+def train_bc_human(layouts: str = typer.Option(",".join(PUBLISHED_BC_PROXY), help="comma-separated layouts"),
+                   out: Path = typer.Option(Path("runs/bc"), help="writes OUT/LAYOUT/bc_train and bc_test"),
+                   episodes: int = typer.Option(50, min=2, help="evaluation episodes per seat order"),
+                   seed: int = _SEED):
+    """bc_train (the human train split: a training partner) and bc_test (the test split: the held-out human
+    proxy) for each layout, and the return of the two paired over 400 steps."""
+    import jax
+
+    from gamma_coop.evaluation import Agent, evaluate_pair
+    from gamma_coop.populations.artifact import load_population
+    start = time.perf_counter()
+    table = Table("layout", "bc_train val acc", "bc_test val acc", "bc_train + bc_test (400 steps)", "published",
+                  title="behaviour cloning on the 2019 human data")
+    records = {}
+    for layout in [s for s in layouts.split(",") if s]:
+        accs = []
+        for split in ("train", "test"):
+            trajectories, source = _load_data(f"human:{split}", layout)
+            accs.append(_train_bc(trajectories, source, out / layout / f"bc_{split}", seed, 100, 3).val_accuracy)
+        a, b = (load_population(out / layout / f"bc_{s}") for s in ("train", "test"))
+        env = _env(a.layout, a.dynamics, 400)
+        pair = evaluate_pair(env, Agent(*a.partner()), Agent(*b.partner()), episodes, jax.random.PRNGKey(seed))
+        lo, hi = PUBLISHED_BC_PROXY.get(a.layout, (None, None))
+        table.add_row(a.layout, f"{accs[0]:.3f}", f"{accs[1]:.3f}", f"{pair.mean:.1f} +- {pair.se:.1f}",
+                      f"{lo}-{hi}" if lo is not None else "-")
+        records[a.layout] = {"bc_train_val_accuracy": accs[0], "bc_test_val_accuracy": accs[1],
+                             "pair_mean": pair.mean, "pair_se": pair.se, "episodes": 2 * episodes}
+    console.print(table)
+    (out / "bc_human.json").write_text(json.dumps(records, indent=1))
+    console.print(f"[bold]done in {time.perf_counter() - start:.0f} s[/]; wrote {out / 'bc_human.json'}")
+
+
+def _vae_summary(vae, wall_s: float) -> None:
+    table = Table("KL target", "epoch", "val ll/step", "val KL", "val accuracy",
+                  title=f"VAE on {vae.layout}: the model kept for each KL target (served: {vae.manifest['kl_target']})")
+    for row in vae.manifest["selection"]:
+        if row["epoch"] is None:
+            table.add_row(str(row["kl_target"]), "-", "-", "-", "-")
+        else:
+            table.add_row(str(row["kl_target"]), str(row["epoch"] + 1), f"{row['ll']:.3f}", f"{row['kl']:.1f}",
+                          f"{row['accuracy']:.3f}")
+    console.print(table)
+    console.print(f"[bold]done in {wall_s:.0f} s[/]: {vae.path}  (per-epoch metrics: {vae.path / 'metrics.csv'})")
+
+
+@train_app.command("vae")
+def train_vae_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, help="only this layout's trajectories"),
+                  split: Optional[str] = typer.Option("train", help="meta split to train on ('' = all)"),
+                  out: Path = typer.Option(Path("runs/vae"), help="output directory"), preset: str = _PRESET,
+                  epochs: Optional[int] = typer.Option(None, min=1, help="default: the preset's"),
+                  kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served (32)"),
+                  seed: int = _SEED, resume: bool = _RESUME):
+    """Train the GAMMA VAE (ELBO, beta 0.01 -> 1, KL-target model selection) on joint trajectories."""
+    from gamma_coop.generative.presets import vae_config
+    from gamma_coop.generative.vae import train_vae
+    from gamma_coop.rl.checkpoint import CheckpointError
+    _check_preset(preset)
+    trajectories, source = _load_data(data, layout, split or None)
+    try:
+        cfg = vae_config(preset, trajectories[0].layout, epochs=epochs, kl_target=kl_target, seed=seed)
+        vae = train_vae(_sequences(trajectories), cfg, out, source=source, resume=resume, console=err_console)
+    except (CheckpointError, ValueError) as err:
+        _fail(str(err))
+    _vae_summary(vae, vae.manifest["wall_s"])
+
+
+def _load_vae_or_fail(path: Path):
+    from gamma_coop.generative.vae import load_vae
+    from gamma_coop.rl.checkpoint import CheckpointError
+    try:
+        return load_vae(path)
+    except CheckpointError as err:
+        _fail(str(err))
+
+
+@vae_app.command("finetune")
+def vae_finetune(vae: Path = typer.Option(..., help="VAE directory"),
+                 human_data: str = typer.Option("human:train", help="human trajectory file, or human:train"),
+                 mode: str = typer.Option(..., help="dft (decoder only) | fft (encoder + decoder, larger beta)"),
+                 out: Path = typer.Option(..., help="output directory"),
+                 beta: float = typer.Option(2.0, min=0.0, help="KL weight while fine-tuning (matters for fft)"),
+                 epochs: int = typer.Option(30, min=1), seed: int = _SEED, resume: bool = _RESUME):
+    """GAMMA-HA: fine-tune on human data; adds the samplers N(z_bar, I) and N(z_bar, diag var)."""
+    from gamma_coop.generative.adapt import MODES, finetune
+    from gamma_coop.rl.checkpoint import CheckpointError
+    if mode not in MODES:
+        _fail(f"--mode must be one of {', '.join(MODES)}, not {mode!r}")
+    base = _load_vae_or_fail(vae)
+    trajectories, source = _load_data(human_data, base.layout)
+    try:
+        tuned = finetune(base, _sequences(trajectories), mode, out, source=source, beta=beta, epochs=epochs,
+                         seed=seed, resume=resume, console=err_console)
+    except (CheckpointError, ValueError) as err:
+        _fail(str(err))
+    _vae_summary(tuned, tuned.manifest["wall_s"])
+    import numpy as np
+    z_bar = np.asarray(tuned.manifest["samplers"]["human"]["mean"])
+    console.print(f"z_bar from {tuned.manifest['human_latents']} human chunks: |z_bar| = {np.linalg.norm(z_bar):.2f}; "
+                  f"samplers: prior, human (N(z_bar, I)), human_diag")
+
+
+@vae_app.command("eval")
+def vae_eval(vae: Path = typer.Option(..., help="VAE directory"), data: str = _DATA,
+             split: Optional[str] = typer.Option("heldout", help="meta split to evaluate on ('' = all)"),
+             bc: Optional[Path] = typer.Option(None, help="a BC model to compare per-step accuracy with"),
+             samplers: str = typer.Option("", help="also the per-step log-likelihood of the data under z ~ these "
+                                          "samplers (comma-separated: prior, human, human_diag)"),
+             samples: int = typer.Option(32, min=1, help="z samples per chunk for the sampler likelihoods"),
+             seed: int = _SEED):
+    """How well the VAE predicts held-out behaviour: ELBO terms, action accuracy (posterior, online, prior z),
+    beside a BC model; optionally the data's likelihood under latent samplers (GAMMA-HA's z_bar)."""
+    import jax
+
+    from gamma_coop.data.sequences import Replayer, covering_windows
+    from gamma_coop.generative.adapt import marginal_log_likelihood
+    from gamma_coop.generative.vae import ACCURACY_MODES, action_accuracy, evaluate
+    from gamma_coop.partners.bc import bc_accuracy
+    model = _load_vae_or_fail(vae)
+    trajectories, source = _load_data(data, model.layout, split or None)
+    seqs = _sequences(trajectories)
+    chunk = int(model.manifest["config"]["chunk"])
+    windows = covering_windows(seqs, chunk)
+    replay = Replayer(seqs, model.net.obs, chunk)
+    key = jax.random.PRNGKey(seed)
+    metrics = evaluate(model.net, model.params, replay, windows, key)
+    table = Table("model", "z", "scored steps", "accuracy", title=f"{vae} on {source} ({len(seqs)} trajectories, "
+                  f"ELBO terms: ll/step {metrics['ll']:.3f}, KL/chunk {metrics['kl']:.1f})")
+    record = {"data": source, "trajectories": len(seqs), **{f"vae_{k}": v for k, v in metrics.items()}}
+    for mode in ACCURACY_MODES:
+        acc = action_accuracy(model.net, model.params, replay, windows, mode)
+        record[f"vae_accuracy_{mode}"] = acc
+        table.add_row("VAE", {"posterior": "mean of q(z | chunk)", "online": "mean of q(z | first half)",
+                              "prior": "0"}[mode], "second halves" if mode == "online" else "all", f"{acc:.3f}")
+    if bc is not None:
+        pop, _ = _load_agent(str(bc))
+        params = jax.tree.map(lambda p: p[0], pop.params)
+        for half in (False, True):
+            acc = bc_accuracy(pop.net, params, Replayer(seqs, pop.net.obs, chunk), windows, second_half=half)
+            record[f"bc_accuracy{'_second_half' if half else ''}"] = acc
+            table.add_row(f"BC {bc}", "-", "second halves" if half else "all", f"{acc:.3f}")
+    console.print(table)
+    for name in [s for s in samplers.split(",") if s]:
+        try:
+            sampler = model.sampler(name)
+        except ValueError as err:
+            _fail(str(err))
+        ll = marginal_log_likelihood(model, seqs, sampler, samples=samples, key=key)
+        record[f"marginal_ll_{name}"] = ll
+        console.print(f"log-likelihood per step of {source} under z ~ {name}: {ll:.4f} ({samples} samples per chunk)")
+    console.print_json(json.dumps(record))
+
+
+@vae_app.command("play")
+def vae_play(vae: Path = typer.Option(..., help="VAE directory"),
+             population: Path = typer.Option(..., help="population whose training members the VAE partners meet"),
+             sampler: str = typer.Option("prior", help="latent sampler: prior | human | human_diag"),
+             episodes: int = typer.Option(8, min=2, help="episodes per member and seat (and per member pair)"),
+             temperature: float = typer.Option(1.0, min=1e-3), seed: int = _SEED):
+    """Are VAE partners competent and diverse? Their returns with the population's members beside the members'
+    own cross-play, and the spread of their behaviour (per-episode event counts) beside the members'."""
+    import jax
+    import numpy as np
+
+    from gamma_coop.evaluation import Agent, crossplay, play
+    from gamma_coop.evaluation.diversity import behaviour_spread
+    from gamma_coop.generative.partner import vae_agent
+    model = _load_vae_or_fail(vae)
+    pop, _ = _load_agent(str(population))
+    if (pop.layout, pop.dynamics) != (model.layout, model.dynamics):
+        _fail(f"the VAE plays {model.layout}/{model.dynamics}, the population {pop.layout}/{pop.dynamics}")
+    env = _env(pop.layout, pop.dynamics, pop.horizon)
+    members = Agent(*pop.partner("train"))
+    m = members.partner.num_identities
+    try:
+        partner = Agent(*vae_agent(model, (sampler,), temperature))
+    except ValueError as err:
+        _fail(str(err))
+    key = jax.random.PRNGKey(seed)
+    xp_mean, _, _ = crossplay(env, members, m, episodes, key)
+    ids = np.repeat(np.arange(m), episodes)
+    _, xp_events, _ = play(env, members, members, np.stack([ids, np.tile(np.arange(m), episodes)], 1),
+                           jax.random.fold_in(key, 1))
+    r0, e0, _ = play(env, partner, members, np.stack([np.zeros_like(ids), ids], 1), jax.random.fold_in(key, 2))
+    r1, e1, _ = play(env, members, partner, np.stack([ids, np.zeros_like(ids)], 1), jax.random.fold_in(key, 3))
+    vae_returns = np.concatenate([r0, r1])
+    vae_events = np.concatenate([e0[:, 0], e1[:, 1]])
+    member_events = np.concatenate([xp_events[:, 0], xp_events[:, 1]])
+    spread_vae, spread_pop = behaviour_spread(vae_events), behaviour_spread(member_events)
+    from gamma_coop.evaluation.play import mean_se
+    mean, se = mean_se(vae_returns)
+    table = Table("partner", "return with the members", "behaviour spread",
+                  title=f"VAE partners (z ~ {sampler}, temperature {temperature}) with {m} training members of "
+                        f"{pop.path} on {pop.layout}")
+    table.add_row("members (cross-play, all ordered pairs)", f"{xp_mean.mean():.1f}", f"{spread_pop:.2f}")
+    table.add_row(f"VAE, a new z every episode ({len(vae_returns)} episodes)", f"{mean:.1f} +- {se:.1f}",
+                  f"{spread_vae:.2f}")
+    console.print(table)
+    ratio = mean / xp_mean.mean() if xp_mean.mean() > 0 else float("nan")
+    console.print(f"competence: VAE / population cross-play = {ratio:.2f}; diversity: VAE / population spread = "
+                  f"{spread_vae / max(spread_pop, 1e-9):.2f}")
+
+
+@vae_app.command("latent-plot")
+def vae_latent_plot(vae: Path = typer.Option(..., help="VAE directory"),
+                    data: str = typer.Option(..., help="population trajectory file (gamma data collect)"),
+                    human_data: str = typer.Option("human:train,human:test", help="comma-separated human data"),
+                    population: Optional[Path] = typer.Option(None, help="population to pair VAE partners with "
+                                                              "(default: the one named in --data)"),
+                    samplers: str = typer.Option("prior", help="VAE samplers to draw partners from, comma-separated"),
+                    per_source: int = typer.Option(40, min=2, help="chunks per member / human split / sampler"),
+                    out: Path = typer.Option(Path("runs/latent.png"), help="PNG to write"), seed: int = _SEED):
+    """t-SNE of encoder means: population members, humans, and VAE-sampled partners (the paper's Figure 1)."""
+    import jax
+    import numpy as np
+
+    from gamma_coop.data.store import Trajectory
+    from gamma_coop.evaluation import Agent
+    from gamma_coop.evaluation.play import play_joint
+    from gamma_coop.generative.latent import embed_2d, latent_points, plot_latents
+    from gamma_coop.generative.partner import vae_agent
+    model = _load_vae_or_fail(vae)
+    points, groups = [], []
+
+    def add(trajs, label_of, players=(0, 1)):
+        z, labels = latent_points(model, _sequences(trajs), label_of, per_source, seed, players)
+        points.append(z)
+        groups.extend(labels)
+
+    trajectories, _ = _load_data(data, model.layout, None)
+    add(trajectories, lambda meta, p: f"population {meta['members'][p].rsplit('-', 1)[-1]}")
+    for spec in [s for s in human_data.split(",") if s]:
+        human, _ = _load_data(spec, model.layout)
+        add(human, lambda meta, p, s=spec: s)
+    pop, _ = _load_agent(str(population or trajectories[0].meta["source"].partition(":")[2]))
+    env = _env(pop.layout, pop.dynamics, pop.horizon)
+    members = Agent(*pop.partner("train"))
+    for name in [s for s in samplers.split(",") if s]:
+        try:
+            partner = Agent(*vae_agent(model, (name,)))
+        except ValueError as err:
+            _fail(str(err))
+        ids = np.stack([np.arange(per_source) % members.partner.num_identities, np.zeros(per_source, int)], 1)
+        _, _, starts, actions, rewards = play_joint(env, members, partner, ids, jax.random.PRNGKey(seed + 7))
+        played = [Trajectory(env.layout.name, env.dynamics, jax.tree.map(lambda x, e=e: x[e], starts), actions[e],
+                             rewards[e], {"sampler": name}) for e in range(per_source)]
+        add(played, lambda meta, p: f"VAE z ~ {meta['sampler']}", players=(1,))
+    xy = embed_2d(np.concatenate(points), seed)
+    png = plot_latents(xy, groups, out, f"{model.layout}: encoder means (t-SNE)")
+    console.print(f"wrote {png}: {len(groups)} chunks from " + ", ".join(
+        f"{g} ({groups.count(g)})" for g in dict.fromkeys(groups)))

@@ -127,18 +127,21 @@ def trial_to_trajectory(trial: HumanTrial, env: Overcooked):
                                            f"human-{trial.split}-{trial.worker}-p1"]})
 
 
+def human_trajectories(split: str, layout: str | None = None) -> list:
+    """The trials of one split (all layouts, or one: our name or the data's), as trajectories."""
+    envs: dict[str, Overcooked] = {}
+    out = []
+    for trial in load_human_trials(split):
+        if layout is None or layout in (trial.layout, trial.data_layout):
+            env = envs.setdefault(trial.layout, Overcooked(trial.layout, dynamics="old"))
+            out.append(trial_to_trajectory(trial, env))
+    return out
+
+
 def convert(out_dir: str | Path) -> list[Path]:
     """Write `human_train.npz` and `human_test.npz` (our trajectory store) into `out_dir`."""
     from gamma_coop.data.store import save_trajectories
-    envs: dict[str, Overcooked] = {}
-    written = []
-    for split in SPLITS:
-        trajectories = []
-        for trial in load_human_trials(split):
-            env = envs.setdefault(trial.layout, Overcooked(trial.layout, dynamics="old"))
-            trajectories.append(trial_to_trajectory(trial, env))
-        written.append(save_trajectories(Path(out_dir) / f"human_{split}.npz", trajectories))
-    return written
+    return [save_trajectories(Path(out_dir) / f"human_{split}.npz", human_trajectories(split)) for split in SPLITS]
 
 
 # The fields a recorded 2019 state pins down (it has no timestep, and its orders never change).

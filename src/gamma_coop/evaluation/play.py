@@ -51,19 +51,29 @@ def _play(env: Overcooked, partner0: Partner, params0, partner1: Partner, params
         joint = jnp.stack(actions, 1)
         next_states, reward, info = jax.vmap(env.step)(jax.random.split(k_env, E), states, joint)
         events = jnp.stack([info["events"][name] for name in EVENTS], -1)  # [E, 2, K]
-        out = (reward, events, (states, joint) if record else None)
+        out = (reward, events, joint.astype(jnp.int8), (states, joint) if record else None)
         return (next_states, new_pstates), out
 
-    _, (rewards, events, trace) = jax.lax.scan(step, (states, pstates), jax.random.split(k_run, env.horizon))
-    return rewards.sum(0), events.sum(0), trace
+    starts = states
+    _, (rewards, events, joints, trace) = jax.lax.scan(step, (states, pstates), jax.random.split(k_run, env.horizon))
+    return rewards.sum(0), events.sum(0), trace, (starts, joints, rewards)
 
 
 def play(env: Overcooked, agent0: Agent, agent1: Agent, ids: np.ndarray, key, record: bool = False):
     """Play one episode per row of ids [E, 2]. Returns (returns [E], event counts [E, 2, len(EVENTS)], trace),
     trace = (states [T, E], joint actions [T, E, 2]) when record is set."""
-    returns, events, trace = _play(env, agent0.partner, agent0.params, agent1.partner, agent1.params, record,
-                                   jnp.asarray(ids, jnp.int32), key)
+    returns, events, trace, _ = _play(env, agent0.partner, agent0.params, agent1.partner, agent1.params, record,
+                                      jnp.asarray(ids, jnp.int32), key)
     return np.asarray(returns), np.asarray(events), trace
+
+
+def play_joint(env: Overcooked, agent0: Agent, agent1: Agent, ids: np.ndarray, key):
+    """Like play, for datasets: (returns [E], events [E, 2, K], start states [E], joint actions int8[E, T, 2],
+    sparse rewards [E, T]) -- everything a stored trajectory needs, without the per-step states."""
+    returns, events, _, (starts, joints, rewards) = _play(env, agent0.partner, agent0.params, agent1.partner,
+                                                          agent1.params, False, jnp.asarray(ids, jnp.int32), key)
+    return (np.asarray(returns), np.asarray(events), jax.device_get(starts), np.asarray(joints).swapaxes(0, 1),
+            np.asarray(rewards).swapaxes(0, 1))
 
 
 @dataclasses.dataclass

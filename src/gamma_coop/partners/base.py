@@ -35,21 +35,46 @@ def select_identity(params, index):
 
 
 @functools.lru_cache(maxsize=None)
-def policy_partner(net: NetConfig, num_identities: int, greedy: bool = False, name: str = "policy") -> Partner:
+def policy_partner(net: NetConfig, num_identities: int, greedy: bool = False, name: str = "policy",
+                   unstuck_steps: int = 0) -> Partner:
     """Members of a population (stacked PolicyNet params), sampling from their policy (or its argmax).
+    `unstuck_steps` > 0 adds the play-time rule of Carroll et al.'s BC agents: when its position and
+    orientation have not changed for that many steps, the actions it took in them are ruled out.
     Cached: jitted rollouts take the Partner as a static argument, so an equal one must be the same object."""
     module = PolicyNet(net)
+    k = unstuck_steps
 
     def init(params, key):
-        return jnp.zeros(net.hidden_size, jnp.float32)
+        hidden = jnp.zeros(net.hidden_size, jnp.float32)
+        if not k:
+            return hidden
+        # poses (x, y, orientation) of the last k steps, the actions taken in them; -1 = no history yet
+        return hidden, jnp.full((k, 3), -1, jnp.int32), jnp.full(k, -1, jnp.int32)
 
-    def act(params, hidden, obs, key):
+    def act(params, state, obs, key):
+        hidden = state[0] if k else state
         hidden, logits, _ = module.apply(params, hidden[None], obs[None], jnp.zeros(1, bool))
-        logits = logits[0]
-        action = jnp.argmax(logits) if greedy else jax.random.categorical(key, logits)
-        return action.astype(jnp.int32), hidden[0]
+        logits, hidden = logits[0], hidden[0]
+        if k:
+            _, poses, actions = state
+            pose = own_pose(obs, net.obs)
+            stuck = jnp.all(poses == pose) & jnp.all(actions >= 0)
+            tried = jnp.zeros(NUM_ACTIONS, bool).at[jnp.maximum(actions, 0)].set(True)
+            logits = jnp.where(stuck & tried, -jnp.inf, logits)
+        action = (jnp.argmax(logits) if greedy else jax.random.categorical(key, logits)).astype(jnp.int32)
+        if not k:
+            return action, hidden
+        return action, (hidden, jnp.concatenate([poses[1:], pose[None]]), jnp.concatenate([actions[1:], action[None]]))
 
     return Partner(name, num_identities, init, act, net.obs)
+
+
+def own_pose(obs: jax.Array, encoding: str) -> jax.Array:
+    """(x, y, orientation) of the observing player, read off its observation."""
+    if encoding == "featurized":  # orientation one-hot first, own absolute position last
+        return jnp.concatenate([obs[-2:], jnp.argmax(obs[:4])[None]]).astype(jnp.int32)
+    x, y = jnp.unravel_index(jnp.argmax(obs[..., 0]), obs.shape[:2])  # channel 0: own position
+    return jnp.stack([x, y, jnp.argmax(obs[x, y, 2:6])]).astype(jnp.int32)
 
 
 def random_partner() -> Partner:

@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import gamma_coop
-from gamma_coop.nets.policy import NetConfig, PolicyNet
+from gamma_coop.nets.policy import NetConfig, PolicyNet, example_obs
 from gamma_coop.partners import Partner, policy_partner
 from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
 
@@ -58,7 +58,8 @@ class Population:
         if len(idx) == 0:
             raise ValueError(f"{self.path}: the population has no {which} members")
         params = jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params)
-        return policy_partner(self.net, len(idx), greedy, name=f"{self.method}:{self.path.name}"), params
+        return policy_partner(self.net, len(idx), greedy, name=f"{self.method}:{self.path.name}",
+                              unstuck_steps=int(self.manifest.get("unstuck_steps", 0))), params
 
 
 def code_version() -> str:
@@ -96,20 +97,11 @@ def load_population(path: Path) -> Population:
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{mpath}: malformed manifest ({type(e).__name__}: {e})") from None
     # A template of the right structure: one member's params, stacked.
-    template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), _dummy_obs(manifest),
-                                   jnp.ones(1, bool))
+    template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)),
+                                   example_obs(manifest["layout"], net.obs)[None], jnp.ones(1, bool))
     template = jax.tree.map(lambda p: jnp.zeros((len(members), *p.shape), p.dtype), template)
     params, meta = load_checkpoint(path / PARAMS, template)
     if meta.get("members") != len(members):
         raise CheckpointError(f"{path}: params hold {meta.get('members')} members, the manifest lists {len(members)}")
     return Population(path, manifest["method"], manifest["layout"], manifest["dynamics"], int(manifest["horizon"]),
                       net, members, params, manifest)
-
-
-def _dummy_obs(manifest: dict):
-    from gamma_coop.overcooked import load_layout
-    from gamma_coop.overcooked.env import FEATURIZED_SIZE, LOSSLESS_CHANNELS
-    if manifest["net"]["obs"] == "featurized":
-        return jnp.zeros((1, FEATURIZED_SIZE))
-    layout = load_layout(manifest["layout"])
-    return jnp.zeros((1, layout.width, layout.height, LOSSLESS_CHANNELS))

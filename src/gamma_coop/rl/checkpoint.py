@@ -3,6 +3,7 @@ rename), so a kill at any moment leaves either the old checkpoint or the new one
 
 from __future__ import annotations
 
+import csv
 import io
 import json
 import os
@@ -33,6 +34,16 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def atomic_write_csv(path: Path, rows: list[dict]) -> None:
+    """rows (dicts with the same keys, the first row's order) as a CSV file, written atomically."""
+    buf = io.StringIO()
+    if rows:
+        writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    atomic_write_bytes(path, buf.getvalue().encode())
 
 
 def save_checkpoint(path: Path, tree, meta: dict) -> None:

@@ -3,10 +3,8 @@ atomic checkpoints after every jitted call, and bit-identical resume."""
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
-import io
 import json
 import time
 from pathlib import Path
@@ -16,9 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
+from gamma_coop.progress import track
+from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_csv, load_checkpoint, save_checkpoint
 from gamma_coop.rl.ppo import Trainer
 
 CHECKPOINT = "checkpoint.npz"
@@ -89,13 +87,9 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
     if snapshot_every and start_call == 0:
         _snapshot(snap_dir, 0, runner.params)
 
-    console = console or Console(stderr=True)
     t0 = time.perf_counter()
     steps_per_call = cfg.steps_per_update * cfg.updates_per_call * len(keys)
-    with Progress(TextColumn(f"[bold]{label}"), BarColumn(), TextColumn("{task.completed}/{task.total} calls"),
-                  TextColumn("{task.fields[stats]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-                  console=console, transient=True) as progress:
-        task = progress.add_task(label, total=cfg.num_calls, completed=start_call, stats="compiling")
+    with track(label, cfg.num_calls, "calls", completed=start_call, console=console) as update:
         for call in range(start_call, cfg.num_calls):
             bonus_params = None
             if before_call is not None:
@@ -112,10 +106,7 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
             returns = [r["return"] for r in rows]
             stats = (f"steps {rows[0]['env_steps']:,}  {rate:,.0f} steps/s  "
                      f"return {np.mean(returns):.1f} (max {np.max(returns):.1f})")
-            progress.update(task, advance=1, stats=stats)
-            if not console.is_terminal:  # logs get a line per call instead of a live bar
-                eta = elapsed / (call + 1 - start_call) * (cfg.num_calls - call - 1)
-                console.print(f"{label}: call {call + 1}/{cfg.num_calls}  {stats}  ETA {eta:.0f} s")
+            update(stats)
     snapshots = sorted(snap_dir.glob("*.npz")) if snapshot_every else []
     return RunResult(runner, history, snapshots, time.perf_counter() - t0, start_call)
 
@@ -136,15 +127,5 @@ def load_snapshot(path: Path, template):
 
 
 def _write_csv(path: Path, history: list) -> None:
-    buf = io.StringIO()
-    fields = None
-    writer = None
-    for call, rows in enumerate(history):
-        for run, row in enumerate(rows):
-            flat = {"call": call + 1, "run": run, **{k: v for k, v in row.items() if not isinstance(v, list)}}
-            if writer is None:
-                fields = list(flat)
-                writer = csv.DictWriter(buf, fieldnames=fields)
-                writer.writeheader()
-            writer.writerow(flat)
-    atomic_write_bytes(path, buf.getvalue().encode())
+    atomic_write_csv(path, [{"call": call + 1, "run": run, **{k: v for k, v in row.items() if not isinstance(v, list)}}
+                            for call, rows in enumerate(history) for run, row in enumerate(rows)])

@@ -1,0 +1,39 @@
+"""Joint trajectories of a population, for the VAE: every ordered pair of members (self-pairs included, so
+both seats), stochastic actions, written to the trajectory store."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+from gamma_coop.data.store import Trajectory
+from gamma_coop.evaluation.play import Agent, play_joint
+from gamma_coop.overcooked import Overcooked
+
+
+def pair_schedule(num_members: int, episodes: int, rng: np.random.Generator) -> np.ndarray:
+    """[episodes, 2] member indices: all num_members**2 ordered pairs, each within one of episodes / pairs
+    times (the pairs left over by an uneven division are drawn at random)."""
+    i, j = np.meshgrid(np.arange(num_members), np.arange(num_members), indexing="ij")
+    pairs = np.stack([i.ravel(), j.ravel()], 1)
+    reps = -(-episodes // len(pairs))
+    order = np.concatenate([rng.permutation(len(pairs)) for _ in range(reps)])[:episodes]
+    return pairs[order]
+
+
+def collect(env: Overcooked, agent: Agent, member_ids: list[str], episodes: int, key, *, meta: dict,
+            batch: int = 1024, progress=None) -> list[Trajectory]:
+    """`episodes` episodes of `agent`'s identities paired by `pair_schedule`; each trajectory's meta names its
+    two members (seat 0, seat 1) plus `meta`."""
+    key_pairs, key = jax.random.split(key)
+    ids = pair_schedule(len(member_ids), episodes, np.random.default_rng(np.asarray(key_pairs)))
+    out: list[Trajectory] = []
+    for first in range(0, episodes, batch):
+        chunk = ids[first:first + batch]
+        _, _, starts, actions, rewards = play_joint(env, agent, agent, chunk, jax.random.fold_in(key, first))
+        for e, (a, b) in enumerate(chunk):
+            out.append(Trajectory(env.layout.name, env.dynamics, jax.tree.map(lambda x: x[e], starts), actions[e],
+                                  rewards[e], {**meta, "members": [member_ids[a], member_ids[b]]}))
+        if progress:
+            progress(len(chunk))
+    return out

@@ -1,0 +1,101 @@
+"""Human-adaptive GAMMA (GAMMA-HA): fine-tune a VAE on a little human data and centre the sampler on humans.
+
+* DFT trains the decoder only (the encoder, hence q and its KL, stay those of the base model);
+* FFT trains both with a constant, larger KL weight beta (the paper's remedy for FFT overfitting small data).
+z_bar = the mean of the encoder means over `chunks` random chunks of every human (trajectory, player); the
+samplers N(z_bar, I) ("human") and N(z_bar, diag(empirical variance)) ("human_diag") join the manifest.
+`marginal_log_likelihood` measures how well a sampler explains held-out humans:
+    (1 / steps) * sum_chunks log (1/K) sum_k p(a_chunk | z_k),  z_k ~ sampler.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+from pathlib import Path
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from rich.console import Console
+
+from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
+from gamma_coop.generative.vae import MANIFEST, VAE, VAETrainConfig, load_vae, log_likelihoods, train_vae
+from gamma_coop.nets.vae import VAEConfig, encode
+from gamma_coop.rl.checkpoint import atomic_write_bytes
+
+MODES = ("dft", "fft")
+
+
+def finetune(vae: VAE, human: Sequences, mode: str, out: Path, *, source: str, beta: float = 2.0, epochs: int = 30,
+             lr: float = 5e-4, seed: int = 0, resume: bool = False, console: Optional[Console] = None) -> VAE:
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {', '.join(MODES)}, not {mode!r}")
+    if (human.env.layout.name, human.env.dynamics) != (vae.layout, vae.dynamics):
+        raise ValueError(f"human data is {human.env.layout.name}/{human.env.dynamics}, the VAE was trained on "
+                         f"{vae.layout}/{vae.dynamics}")
+    base = VAETrainConfig.from_dict(vae.manifest["config"])
+    # DFT leaves q untouched, so no KL target applies; FFT keeps the base model's target.
+    target = math.inf if mode == "dft" else base.kl_target
+    cfg = dataclasses.replace(base, epochs=epochs, lr=lr, beta_start=beta, beta_end=beta, val_fraction=0.25,
+                              kl_targets=(target,), kl_target=target, seed=seed,
+                              train="decoder" if mode == "dft" else "all")
+    tuned = train_vae(human, cfg, out, source=source, resume=resume, init_params=vae.params, console=console,
+                      extra={"finetune": {"mode": mode, "beta": beta, "base": str(vae.path)}})
+    means = human_latents(tuned, human, chunks=4, seed=seed)
+    z_bar, std = means.mean(0), means.std(0, ddof=1) if len(means) > 1 else np.ones(means.shape[1])
+    samplers = {"human": {"mean": z_bar.tolist(), "std": [1.0] * len(z_bar)},
+                "human_diag": {"mean": z_bar.tolist(), "std": np.maximum(std, 1e-3).tolist()}}
+    tuned.manifest["samplers"] = samplers
+    tuned.manifest["human_latents"] = len(means)
+    atomic_write_bytes(Path(out) / MANIFEST, json.dumps(tuned.manifest, indent=1, default=str).encode())
+    return load_vae(out)
+
+
+def human_latents(vae: VAE, seqs: Sequences, chunks: int, seed: int = 0, chunk: int = 100) -> np.ndarray:
+    """Encoder means [rows * 2 * chunks, L] of `chunks` random chunks of every (trajectory, player)."""
+    rng = np.random.default_rng(seed)
+    windows = random_windows(rng, seqs, chunk)
+    keys = windows[:, 0] * 2 + windows[:, 1]
+    pick = np.concatenate([rng.choice(np.flatnonzero(keys == k), chunks) for k in np.unique(keys)])
+    return encode_windows(vae, Replayer(seqs, vae.net.obs, chunk), windows[pick])
+
+
+def encode_windows(vae: VAE, replay: Replayer, windows: np.ndarray, batch: int = 256) -> np.ndarray:
+    out = [np.asarray(_posterior_mean(vae.net, vae.params["encoder"], replay(windows[i:i + batch])))
+           for i in range(0, len(windows), batch)]
+    return np.concatenate(out)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _posterior_mean(net: VAEConfig, enc_params, batch):
+    obs, actions, mask = batch
+    return encode(net, enc_params, obs, actions, mask)[0]
+
+
+def marginal_log_likelihood(vae: VAE, seqs: Sequences, sampler: tuple, *, samples: int = 32, key, chunk: int = 100,
+                            batch: int = 16) -> float:
+    """Per-step log-likelihood of every step of `seqs` (both players) under z ~ sampler, K samples per chunk."""
+    windows = covering_windows(seqs, chunk)
+    replay = Replayer(seqs, vae.net.obs, chunk)
+    mean, std = (jnp.asarray(x) for x in sampler)
+    total, steps = 0.0, 0
+    for i in range(0, len(windows), batch):
+        obs, actions, mask = replay(windows[i:i + batch])
+        total += float(_marginal(vae.net, vae.params["decoder"], obs, actions, mask, mean, std,
+                                 jax.random.fold_in(key, i), samples))
+        steps += int(mask.sum())
+    return total / steps
+
+
+@functools.partial(jax.jit, static_argnums=(0, 8))
+def _marginal(net, dec_params, obs, actions, mask, mean, std, key, samples):
+    B = actions.shape[0]
+    z = mean + std * jax.random.normal(key, (samples, B, net.latent))
+    rep = lambda x: jnp.broadcast_to(x, (samples, *x.shape)).reshape(samples * B, *x.shape[1:])  # noqa: E731
+    ll = log_likelihoods(net, dec_params, rep(obs), rep(actions), rep(mask), z.reshape(samples * B, -1))
+    per_chunk = ll.sum(1).reshape(samples, B)
+    return jnp.sum(jax.nn.logsumexp(per_chunk, 0) - jnp.log(samples))

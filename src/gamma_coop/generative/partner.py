@@ -1,0 +1,48 @@
+"""VAE partners: the decoder as a policy whose z is drawn once per episode.
+
+Identities are latent samplers (a mean and a std each: N(0, I), N(z_bar, I), N(z_bar, diag var), ...). At an
+episode start `init` draws z ~ N(mean, diag(std^2)) and zeroes the decoder's GRU; every step samples an action
+from the decoder's logits / temperature. z lives in the per-env partner state, so one jitted batch plays
+thousands of different partners.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gamma_coop.generative.vae import VAE
+from gamma_coop.nets.vae import Decoder, VAEConfig
+from gamma_coop.partners.base import Partner
+
+
+@functools.lru_cache(maxsize=None)
+def vae_partner(net: VAEConfig, num_samplers: int = 1, temperature: float = 1.0, name: str = "vae") -> Partner:
+    decoder = Decoder(net)
+
+    def init(params, key):
+        z = params["mean"] + params["std"] * jax.random.normal(key, (net.latent,))
+        return z, jnp.zeros(net.gru, jnp.float32)
+
+    def act(params, state, obs, key):
+        z, hidden = state
+        hidden, logits = decoder.apply(params["decoder"], hidden[None], obs[None], z[None])
+        action = jax.random.categorical(key, logits[0] / temperature).astype(jnp.int32)
+        return action, (z, hidden[0])
+
+    def select(params, index):  # one decoder for every identity; the samplers are stacked
+        return {"decoder": params["decoder"], "mean": params["mean"][index], "std": params["std"][index]}
+
+    return Partner(name, num_samplers, init, act, net.obs, select)
+
+
+def vae_agent(vae: VAE, samplers=("prior",), temperature: float = 1.0) -> tuple[Partner, dict]:
+    """(Partner, params) with one identity per named sampler of `vae`."""
+    means, stds = zip(*(vae.sampler(s) for s in samplers))
+    params = {"decoder": vae.params["decoder"], "mean": jnp.asarray(np.stack(means)),
+              "std": jnp.asarray(np.stack(stds))}
+    name = f"vae:{vae.path.name if vae.path else 'vae'}:{'+'.join(samplers)}"
+    return vae_partner(vae.net, len(samplers), float(temperature), name), params

@@ -1,0 +1,325 @@
+"""Training the GAMMA VAE on joint trajectories, and choosing the model by a KL target.
+
+The objective is the ELBO of the paper's Eq. 1 on chunks of `chunk` steps cut at random offsets (drawn anew
+every epoch) from one player of a trajectory:
+
+    ELBO(chunk) = E_{z ~ q(z | chunk)} [ sum_t log p(a_t | z, tau_0..t-1) ] - beta * KL(q(z | chunk) || N(0, I))
+
+with beta annealed linearly from `beta_start` to `beta_end` over the epochs (one-sample reparameterised
+estimate; the loss is -ELBO summed over a batch and divided by its number of steps). As beta grows the
+posterior's KL falls; after every epoch the validation log-likelihood and KL are measured, and for each target in
+`kl_targets` the model with the best validation log-likelihood among the epochs whose validation KL is under the
+target is kept. `kl_target` (32 by default, as in the paper) names the model the artifact serves.
+
+Fine-tuning (GAMMA-HA) reuses the same loop: `train="decoder"` freezes the encoder (DFT); `train="all"` with a
+larger constant beta is FFT.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import time
+from pathlib import Path
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from rich.console import Console
+
+from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
+from gamma_coop.nets.policy import example_obs
+from gamma_coop.nets.vae import VAEConfig, decode, encode, init_vae
+from gamma_coop.progress import track
+from gamma_coop.rl.checkpoint import (CheckpointError, atomic_write_bytes, atomic_write_csv, load_checkpoint,
+                                      read_checkpoint, save_checkpoint)
+from gamma_coop.rl.loop import fingerprint
+
+KL_TARGETS = (1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100, 150)
+MANIFEST, MODELS, CHECKPOINT = "manifest.json", "models.npz", "checkpoint.npz"
+
+
+@dataclasses.dataclass(frozen=True)
+class VAETrainConfig:
+    net: VAEConfig = VAEConfig()
+    epochs: int = 40
+    batch: int = 64
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    max_grad_norm: float = 1.0
+    beta_start: float = 0.01
+    beta_end: float = 1.0
+    chunk: int = 100
+    val_fraction: float = 0.3     # of the trajectories (both players of a trajectory stay on one side)
+    val_windows: int = 2048       # a fixed random subset of the validation windows, measured every epoch
+    kl_targets: tuple[float, ...] = KL_TARGETS
+    kl_target: float = 32
+    train: str = "all"            # "all" or "decoder" (decoder-only fine-tuning)
+    seed: int = 0
+
+    def __post_init__(self):
+        if self.train not in ("all", "decoder"):
+            raise ValueError(f"train must be 'all' or 'decoder', not {self.train!r}")
+        if self.kl_target not in self.kl_targets:
+            raise ValueError(f"kl_target {self.kl_target} is not one of kl_targets {list(self.kl_targets)}")
+        if self.epochs < 1 or self.batch < 1 or self.chunk < 1:
+            raise ValueError("epochs, batch and chunk must be positive")
+
+    def beta(self, epoch: int) -> float:
+        if self.epochs == 1:
+            return self.beta_end
+        return self.beta_start + (self.beta_end - self.beta_start) * epoch / (self.epochs - 1)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "VAETrainConfig":
+        d = dict(d)
+        d["net"] = VAEConfig.from_dict(d["net"])
+        d["kl_targets"] = tuple(d["kl_targets"])
+        return cls(**d)
+
+
+def elbo_terms(cfg: VAEConfig, params, obs, actions, mask, key):
+    """Per chunk: (reconstruction log-likelihood sum_t log p(a_t | z) with z ~ q [B], KL(q || N(0, I)) [B])."""
+    mean, log_std = encode(cfg, params["encoder"], obs, actions, mask)
+    z = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+    logp = log_likelihoods(cfg, params["decoder"], obs, actions, mask, z)
+    return logp.sum(1), gaussian_kl(mean, log_std)
+
+
+def gaussian_kl(mean, log_std):
+    """KL(N(mean, diag(exp(log_std)^2)) || N(0, I)), summed over the latent."""
+    return 0.5 * jnp.sum(mean ** 2 + jnp.exp(2 * log_std) - 1 - 2 * log_std, -1)
+
+
+def log_likelihoods(cfg: VAEConfig, dec_params, obs, actions, mask, z):
+    """log p(a_t | z, history) per step [B, T], 0 where masked."""
+    logits = jax.nn.log_softmax(decode(cfg, dec_params, obs, z, mask))
+    return jnp.where(mask, jnp.take_along_axis(logits, actions[..., None].astype(jnp.int32), -1)[..., 0], 0.0)
+
+
+def loss_fn(cfg: VAEConfig, params, obs, actions, mask, key, beta):
+    recon, kl = elbo_terms(cfg, params, obs, actions, mask, key)
+    steps = jnp.maximum(mask.sum(), 1)
+    return (-recon.sum() + beta * kl.sum()) / steps, (recon.sum() / steps, kl.mean())
+
+
+def select_epochs(val_ll, val_kl, targets) -> list[Optional[int]]:
+    """For each KL target, the epoch with the best validation log-likelihood among those whose validation KL
+    is under the target (None when no epoch is)."""
+    val_ll, val_kl = np.asarray(val_ll, float), np.asarray(val_kl, float)
+    out = []
+    for target in targets:
+        ok = np.flatnonzero(val_kl < target)
+        out.append(int(ok[np.argmax(val_ll[ok])]) if len(ok) else None)
+    return out
+
+
+def _optimizer(cfg: VAETrainConfig):
+    opt = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adamw(cfg.lr, weight_decay=cfg.weight_decay))
+    if cfg.train == "all":
+        return opt
+    return optax.multi_transform({"train": opt, "frozen": optax.set_to_zero()},
+                                 {"encoder": "frozen", "decoder": "train"})
+
+
+def split_rows(n: int, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    if n < 2:
+        raise ValueError("the VAE needs at least two trajectories (one for validation)")
+    order = rng.permutation(n)
+    n_val = min(n - 1, max(1, int(round(val_fraction * n))))
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+@dataclasses.dataclass
+class VAE:
+    """A trained VAE: config, the served model's params, and the manifest (selection table, samplers)."""
+    path: Optional[Path]
+    layout: str
+    dynamics: str
+    horizon: int
+    net: VAEConfig
+    params: dict
+    manifest: dict
+
+    def sampler(self, name: str = "prior") -> tuple[np.ndarray, np.ndarray]:
+        """(mean, std) of a latent sampler: "prior" = N(0, I); fine-tuned models add "human" = N(z_bar, I) and
+        "human_diag" = N(z_bar, diag(empirical variance))."""
+        samplers = self.manifest.get("samplers", {})
+        if name == "prior":
+            return np.zeros(self.net.latent, np.float32), np.ones(self.net.latent, np.float32)
+        if name not in samplers:
+            raise ValueError(f"{self.path}: no sampler {name!r} (has: prior, {', '.join(samplers) or 'no others'})")
+        return np.asarray(samplers[name]["mean"], np.float32), np.asarray(samplers[name]["std"], np.float32)
+
+
+def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, resume: bool = False,
+              init_params: Optional[dict] = None, extra: Optional[dict] = None,
+              console: Optional[Console] = None) -> VAE:
+    """Train on `seqs` (a validation split of its trajectories held back), write the artifact directory `out`:
+    manifest.json, models.npz (one model per reachable KL target), metrics.csv, checkpoint.npz (resume)."""
+    out = Path(out)
+    console = console or Console(stderr=True)
+    if (out / MANIFEST).exists() and not resume:
+        raise CheckpointError(f"{out} already holds a VAE; choose another directory (or --resume to reuse it)")
+    rng = np.random.default_rng(cfg.seed)
+    train_rows, val_rows = split_rows(len(seqs), cfg.val_fraction, rng)
+    val_all = covering_windows(seqs, cfg.chunk, val_rows)
+    val_w = val_all[np.sort(rng.choice(len(val_all), min(cfg.val_windows, len(val_all)), replace=False))]
+    replay = Replayer(seqs, cfg.net.obs, cfg.chunk)
+    key = jax.random.PRNGKey(cfg.seed)
+    obs0 = replay(val_w[:1])[0][0, 0]
+    params = init_params if init_params is not None else init_vae(cfg.net, jax.random.fold_in(key, 1), obs0)
+    opt = _optimizer(cfg)
+    state = {"params": params, "opt_state": opt.init(params),
+             "kept": [params] * len(cfg.kl_targets)}  # per target: the model selected so far
+    data_fp = fingerprint({"lengths": seqs.lengths.tolist(), "actions": int(np.asarray(seqs.actions, np.int64).sum()),
+                           "source": source})
+    fp = fingerprint({"config": cfg.to_dict(), "data": data_fp})
+    history, start = [], 0
+    out.mkdir(parents=True, exist_ok=True)
+    if (out / CHECKPOINT).exists():
+        if not resume:
+            raise CheckpointError(f"{out} holds an unfinished VAE run; pass --resume to continue it")
+        state, meta = load_checkpoint(out / CHECKPOINT, state, {"fingerprint": fp})
+        history, start = meta["history"], meta["epoch"]
+
+    @jax.jit
+    def train_step(state_pv, windows, key, beta):
+        params, opt_state = state_pv
+        obs, actions, mask = replay(windows)
+        (loss, (ll, kl)), grads = jax.value_and_grad(
+            lambda p: loss_fn(cfg.net, p, obs, actions, mask, key, beta), has_aux=True)(params)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), (loss, ll, kl)
+
+    t0 = time.perf_counter()
+    with track("vae", cfg.epochs, "epochs", completed=start, console=console) as update:
+        for epoch in range(start, cfg.epochs):
+            beta = cfg.beta(epoch)
+            windows = random_windows(np.random.default_rng([cfg.seed, epoch]), seqs, cfg.chunk, train_rows)
+            windows = windows[np.random.default_rng([cfg.seed, epoch, 1]).permutation(len(windows))]
+            batch = min(cfg.batch, len(windows))
+            pv, losses = (state["params"], state["opt_state"]), []
+            for b in range(len(windows) // batch):
+                pv, metrics = train_step(pv, windows[b * batch:(b + 1) * batch],
+                                         jax.random.fold_in(jax.random.fold_in(key, epoch), b), beta)
+                losses.append(metrics)
+            state["params"], state["opt_state"] = pv
+            train_loss, train_ll, train_kl = np.asarray(jax.device_get(losses)).mean(0)
+            val = evaluate(cfg.net, state["params"], replay, val_w, jax.random.fold_in(key, 10**6))
+            history.append({"epoch": epoch, "beta": beta, "train_loss": float(train_loss),
+                            "train_ll": float(train_ll), "train_kl": float(train_kl),
+                            **{f"val_{k}": v for k, v in val.items()}})
+            chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)
+            state["kept"] = [state["params"] if c == epoch else kept for c, kept in zip(chosen, state["kept"])]
+            save_checkpoint(out / CHECKPOINT, state, {"fingerprint": fp, "epoch": epoch + 1, "history": history})
+            atomic_write_csv(out / "metrics.csv", history)
+            update(f"beta {beta:.2f}  val ll/step {val['ll']:.3f}  KL {val['kl']:.1f}  acc {val['accuracy']:.3f}")
+
+    chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)
+    selection = [{"kl_target": t, "epoch": c, **({k: history[c][f"val_{k}"] for k in ("ll", "kl", "accuracy")}
+                                                 if c is not None else {})}
+                 for t, c in zip(cfg.kl_targets, chosen)]
+    served = cfg.kl_targets.index(cfg.kl_target)
+    if chosen[served] is None:
+        raise CheckpointError(f"no epoch reached a validation KL under the target {cfg.kl_target} "
+                              f"(lowest {min(h['val_kl'] for h in history):.1f}); train longer or pick a larger "
+                              f"kl_target; the per-epoch metrics are in {out / 'metrics.csv'}")
+    kept = {str(t): state["kept"][i] for i, (t, c) in enumerate(zip(cfg.kl_targets, chosen)) if c is not None}
+    save_checkpoint(out / MODELS, kept, {"targets": list(kept)})
+    env = seqs.env
+    manifest = {"format": "gamma-vae-v1", "layout": env.layout.name, "dynamics": env.dynamics,
+                "horizon": env.horizon, "net": dataclasses.asdict(cfg.net), "config": cfg.to_dict(),
+                "data": {"source": source, "trajectories": len(seqs), "train_trajectories": len(train_rows),
+                         "val_trajectories": len(val_rows), "val_windows": len(val_w)},
+                "kl_target": cfg.kl_target, "selection": selection, "served": selection[served],
+                "wall_s": time.perf_counter() - t0, **(extra or {})}
+    from gamma_coop.populations.artifact import code_version
+    manifest["code_version"] = code_version()
+    atomic_write_bytes(out / MANIFEST, json.dumps(manifest, indent=1, default=str).encode())
+    return load_vae(out)
+
+
+def evaluate(cfg: VAEConfig, params, replay: Replayer, windows: np.ndarray, key, batch: int = 256) -> dict:
+    """Validation metrics over windows: `ll` = mean per-step log p(a | z) with z ~ q (the ELBO's reconstruction
+    term; fixed key), `kl` = mean KL per chunk, `accuracy` = per-step argmax accuracy with z = the posterior
+    mean, `elbo` = (reconstruction - KL) per step."""
+    sums = np.zeros(4)
+    for i in range(0, len(windows), batch):
+        sums += np.asarray(_eval_batch(cfg, params, replay(windows[i:i + batch]), jax.random.fold_in(key, i)))
+    ll, kl_sum, correct, steps = sums[0], sums[1], sums[2], sums[3]
+    return {"ll": ll / steps, "kl": kl_sum / len(windows), "accuracy": correct / steps,
+            "elbo": (ll - kl_sum) / steps}
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _eval_batch(cfg: VAEConfig, params, batch, key):
+    obs, actions, mask = batch
+    recon, kl = elbo_terms(cfg, params, obs, actions, mask, key)
+    mean, _ = encode(cfg, params["encoder"], obs, actions, mask)
+    logits = decode(cfg, params["decoder"], obs, mean, mask)
+    correct = jnp.sum((logits.argmax(-1) == actions) & mask)
+    return jnp.stack([recon.sum(), kl.sum(), correct, mask.sum()]).astype(jnp.float32)
+
+
+def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
+    """The VAE in `path`: the model of its configured KL target, or of another target that has one."""
+    path = Path(path)
+    mpath = path / MANIFEST
+    if not mpath.exists():
+        raise CheckpointError(f"{path}: not a VAE (no {MANIFEST}; was its training finished?)")
+    try:
+        manifest = json.loads(mpath.read_text())
+        net = VAEConfig.from_dict(manifest["net"])
+        target = str(manifest["kl_target"] if kl_target is None else kl_target)
+        template = init_vae(net, jax.random.PRNGKey(0), example_obs(manifest["layout"], net.obs))
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{mpath}: malformed manifest ({type(e).__name__}: {e})") from None
+    targets = read_checkpoint(path / MODELS)[0].get("targets", [])
+    if target not in targets:
+        raise CheckpointError(f"{path}: no model for KL target {target} (has {', '.join(targets)})")
+    models, _ = load_checkpoint(path / MODELS, {t: template for t in targets})
+    return VAE(path, manifest["layout"], manifest["dynamics"], int(manifest["horizon"]), net, models[target], manifest)
+
+
+ACCURACY_MODES = ("posterior", "online", "prior")
+
+
+def action_accuracy(cfg: VAEConfig, params, replay: Replayer, windows: np.ndarray, mode: str,
+                    batch: int = 256) -> float:
+    """Per-step accuracy of the decoder's most likely action, z chosen by `mode`:
+    posterior -- the mean of q(z | the whole chunk) (reconstruction; q has seen the actions it is scored on),
+    online    -- the mean of q(z | the chunk's first half), scored on the second half only (no peeking),
+    prior     -- z = 0, the prior's mean (what the decoder knows without any latent)."""
+    if mode not in ACCURACY_MODES:
+        raise ValueError(f"mode must be one of {ACCURACY_MODES}")
+    sums = np.zeros(2)
+    for i in range(0, len(windows), batch):
+        sums += np.asarray(_accuracy_batch(cfg, mode, params, replay(windows[i:i + batch])))
+    return float(sums[0] / max(sums[1], 1))
+
+
+def scored_steps(mask, mode: str):
+    """The steps a mode scores: all valid steps, or (online) those in the second half of the chunk."""
+    if mode != "online":
+        return mask
+    return mask & (jnp.arange(mask.shape[1]) >= mask.shape[1] // 2)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _accuracy_batch(cfg: VAEConfig, mode: str, params, batch):
+    obs, actions, mask = batch
+    if mode == "prior":
+        z = jnp.zeros((actions.shape[0], cfg.latent))
+    else:
+        seen = mask & ~scored_steps(mask, mode) if mode == "online" else mask
+        z = encode(cfg, params["encoder"], obs, actions, seen)[0]
+    scored = scored_steps(mask, mode)
+    logits = decode(cfg, params["decoder"], obs, z, mask)
+    return jnp.stack([jnp.sum((logits.argmax(-1) == actions) & scored), scored.sum()]).astype(jnp.float32)

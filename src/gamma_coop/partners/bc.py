@@ -1,0 +1,141 @@
+"""Behaviour cloning (Carroll et al. 2019): an MLP (64, 64) on one player's featurized observation trained with
+cross-entropy on recorded actions; a validation split of whole sequences; early stopping on validation loss.
+
+A BC model is saved as a one-member population (method "bc"), so everything that takes a population --
+`gamma eval`, Cooperator training, the study app -- takes a BC model too. When it plays it samples its policy
+and applies the BC agents' unstuck rule (see `policy_partner`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from gamma_coop.data.sequences import Replayer, Sequences, covering_windows
+from gamma_coop.nets.policy import NetConfig, PolicyNet
+from gamma_coop.populations.artifact import Member, save_population
+
+
+@dataclasses.dataclass(frozen=True)
+class BCConfig:
+    hidden: tuple[int, ...] = (64, 64)
+    obs: str = "featurized"
+    lr: float = 1e-3
+    batch: int = 64
+    max_epochs: int = 100
+    patience: int = 10          # epochs without a better validation loss before stopping
+    val_fraction: float = 0.15  # of the (trajectory, player) sequences
+    unstuck_steps: int = 3      # the play-time rule; 0 = plain sampling
+    seed: int = 0
+
+    @property
+    def net(self) -> NetConfig:
+        return NetConfig(torso="mlp", obs=self.obs, hidden=tuple(self.hidden), activation="relu")
+
+
+@dataclasses.dataclass
+class BCResult:
+    params: object
+    history: list[dict]       # per epoch: train_loss, val_loss, val_accuracy
+    best_epoch: int
+    val_loss: float
+    val_accuracy: float
+    train_steps: int
+    val_steps: int
+
+
+def bc_samples(seqs: Sequences, encoding: str, rows=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every step of both players of `rows`: (obs [S, ...], actions [S], sequence id [S] = 2 row + player)."""
+    windows = covering_windows(seqs, 100, rows)
+    obs, actions, mask = Replayer(seqs, encoding, 100).materialize(windows)
+    sequence = np.repeat(2 * windows[:, 0] + windows[:, 1], mask.shape[1]).reshape(mask.shape)
+    return obs[mask], actions[mask].astype(np.int32), sequence[mask]
+
+
+def split_sequences(sequence_ids: np.ndarray, val_fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """A validation mask over samples: a random val_fraction of the sequences (at least one)."""
+    ids = np.unique(sequence_ids)
+    if len(ids) < 2:
+        raise ValueError("behaviour cloning needs at least two sequences (one for validation)")
+    val = rng.choice(ids, max(1, int(round(val_fraction * len(ids)))), replace=False)
+    return np.isin(sequence_ids, val)
+
+
+def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCConfig, progress=None) -> BCResult:
+    net = PolicyNet(cfg.net)
+    key = jax.random.PRNGKey(cfg.seed)
+    params = net.init(key, jnp.zeros((1, 1)), jnp.asarray(obs[:1]), jnp.ones(1, bool))
+    opt = optax.adam(cfg.lr)
+    opt_state = opt.init(params)
+    train_x, train_y = jnp.asarray(obs[~is_val]), jnp.asarray(actions[~is_val])
+    val_x, val_y = jnp.asarray(obs[is_val]), jnp.asarray(actions[is_val])
+    n_batches = max(1, len(train_y) // cfg.batch)
+
+    def logits_of(params, x):
+        return net.apply(params, jnp.zeros((x.shape[0], 1)), x, jnp.zeros(x.shape[0], bool))[1]
+
+    def loss_fn(params, x, y):
+        return optax.softmax_cross_entropy_with_integer_labels(logits_of(params, x), y).mean()
+
+    @jax.jit
+    def epoch(params, opt_state, key):
+        order = jax.random.permutation(key, len(train_y))[:n_batches * cfg.batch].reshape(n_batches, cfg.batch)
+
+        def step(carry, idx):
+            params, opt_state = carry
+            loss, grads = jax.value_and_grad(loss_fn)(params, train_x[idx], train_y[idx])
+            updates, opt_state = opt.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), loss
+
+        (params, opt_state), losses = jax.lax.scan(step, (params, opt_state), order)
+        logits = logits_of(params, val_x)
+        val_loss = optax.softmax_cross_entropy_with_integer_labels(logits, val_y).mean()
+        return params, opt_state, losses.mean(), val_loss, (logits.argmax(-1) == val_y).mean()
+
+    history, best, best_loss, best_epoch = [], params, np.inf, -1
+    for e in range(cfg.max_epochs):
+        params, opt_state, train_loss, val_loss, val_acc = epoch(params, opt_state, jax.random.fold_in(key, e))
+        history.append({"epoch": e, "train_loss": float(train_loss), "val_loss": float(val_loss),
+                        "val_accuracy": float(val_acc)})
+        if float(val_loss) < best_loss:
+            best, best_loss, best_epoch = params, float(val_loss), e
+        if progress:
+            progress(history[-1])
+        if e - best_epoch >= cfg.patience:
+            break
+    return BCResult(best, history, best_epoch, best_loss, history[best_epoch]["val_accuracy"], int(len(train_y)),
+                    int(len(val_y)))
+
+
+def save_bc(path: Path, result: BCResult, cfg: BCConfig, seqs: Sequences, source: str) -> Path:
+    env = seqs.env
+    member = Member(id="bc", run=0, checkpoint="final", env_steps=0, train_return=float("nan"))
+    return save_population(
+        path, method="bc", layout=env.layout.name, dynamics=env.dynamics, horizon=env.horizon, net=cfg.net,
+        members=[member], params=jax.tree.map(lambda p: p[None], result.params), config=dataclasses.asdict(cfg),
+        extra={"unstuck_steps": cfg.unstuck_steps, "data": source, "trajectories": len(seqs),
+               "bc": {"best_epoch": result.best_epoch, "epochs": len(result.history), "val_loss": result.val_loss,
+                      "val_accuracy": result.val_accuracy, "train_steps": result.train_steps,
+                      "val_steps": result.val_steps}})
+
+
+def bc_accuracy(net: NetConfig, params, replay: Replayer, windows: np.ndarray, second_half: bool = False,
+                batch: int = 256) -> float:
+    """Per-step accuracy of the policy's most likely action on the windows' steps (or their second halves,
+    to compare with the VAE's online accuracy on the same steps)."""
+    module = PolicyNet(net)
+    correct = total = 0
+    for i in range(0, len(windows), batch):
+        obs, actions, mask = replay(windows[i:i + batch])
+        if second_half:
+            mask = mask & (jnp.arange(mask.shape[1]) >= mask.shape[1] // 2)
+        flat = obs.reshape(-1, *obs.shape[2:])
+        logits = module.apply(params, jnp.zeros((flat.shape[0], 1)), flat, jnp.zeros(flat.shape[0], bool))[1]
+        hits = (logits.argmax(-1).reshape(actions.shape) == actions) & mask
+        correct, total = correct + int(hits.sum()), total + int(mask.sum())
+    return correct / max(total, 1)
