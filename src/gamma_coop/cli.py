@@ -515,7 +515,7 @@ def _load_data(spec: str, layout: Optional[str] = None, split: Optional[str] = N
               + (f" in split {split!r}" if split else ""))
     if len(layouts_found) > 1:
         _fail(f"{spec} holds several layouts ({', '.join(layouts_found)}); pick one with --layout")
-    return trajectories, spec + (f" [{split}]" if split else "")
+    return trajectories, spec + (f" (split {split})" if split else "")
 
 
 def _sequences(trajectories):
@@ -664,7 +664,8 @@ def train_vae_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, 
     trajectories, source = _load_data(data, layout, split or None)
     try:
         cfg = vae_config(preset, trajectories[0].layout, epochs=epochs, kl_target=kl_target, seed=seed)
-        vae = train_vae(_sequences(trajectories), cfg, out, source=source, resume=resume, console=err_console)
+        vae = train_vae(_sequences(trajectories), cfg, out, source=source, resume=resume, console=err_console,
+                        extra={"data_selection": {"spec": data, "layout": layout, "split": split or None}})
     except (CheckpointError, ValueError) as err:
         _fail(str(err))
     _vae_summary(vae, vae.manifest["wall_s"])
@@ -706,8 +707,11 @@ def vae_finetune(vae: Path = typer.Option(..., help="VAE directory"),
 
 
 @vae_app.command("eval")
-def vae_eval(vae: Path = typer.Option(..., help="VAE directory"), data: str = _DATA,
+def vae_eval(vae: Path = typer.Option(..., help="VAE directory"),
+             data: Optional[str] = typer.Option(None, help="trajectory file or human:train / human:test"),
              split: Optional[str] = typer.Option("heldout", help="meta split to evaluate on ('' = all)"),
+             validation: bool = typer.Option(False, help="evaluate on the trajectories the VAE held back for "
+                                             "validation (its training data's split; ignores --data / --split)"),
              bc: Optional[Path] = typer.Option(None, help="a BC model to compare per-step accuracy with"),
              samplers: str = typer.Option("", help="also the per-step log-likelihood of the data under z ~ these "
                                           "samplers (comma-separated: prior, human, human_diag)"),
@@ -722,7 +726,17 @@ def vae_eval(vae: Path = typer.Option(..., help="VAE directory"), data: str = _D
     from gamma_coop.generative.vae import ACCURACY_MODES, action_accuracy, evaluate
     from gamma_coop.partners.bc import bc_accuracy
     model = _load_vae_or_fail(vae)
-    trajectories, source = _load_data(data, model.layout, split or None)
+    if validation:
+        chosen = model.manifest.get("data_selection")
+        if chosen is None:
+            _fail(f"{vae}: its manifest does not say which data it was trained on")
+        trajectories, source = _load_data(chosen["spec"], chosen["layout"], chosen["split"])
+        rows = model.manifest["data"]["val_rows"]
+        trajectories, source = [trajectories[i] for i in rows], f"{source}, the VAE's validation trajectories"
+    elif data is None:
+        _fail("give --data (or --validation)")
+    else:
+        trajectories, source = _load_data(data, model.layout, split or None)
     seqs = _sequences(trajectories)
     chunk = int(model.manifest["config"]["chunk"])
     windows = covering_windows(seqs, chunk)
@@ -854,3 +868,35 @@ def vae_latent_plot(vae: Path = typer.Option(..., help="VAE directory"),
     png = plot_latents(xy, groups, out, f"{model.layout}: encoder means (t-SNE)")
     console.print(f"wrote {png}: {len(groups)} chunks from " + ", ".join(
         f"{g} ({groups.count(g)})" for g in dict.fromkeys(groups)))
+
+
+@bench_app.command("data")
+def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
+               episodes: int = typer.Option(100_000, min=1, help="400-step episodes"),
+               population: Optional[Path] = typer.Option(None, help="play a population's members instead of "
+                                                         "uniformly random players"),
+               out: Path = typer.Option(Path("runs/bench_data.npz"), help="where the file is written"),
+               json_out: Optional[Path] = typer.Option(None, "--json", help="write the record")):
+    """The trajectory store at scale: size and save / load time of N episodes, beside the size of their
+    lossless observations (what storing observations instead of replaying them would cost)."""
+    from gamma_coop.benchmarks import data_speed
+    from gamma_coop.evaluation import Agent
+    agent = member_ids = None
+    if population is not None:
+        pop, _ = _load_agent(str(population))
+        layout = pop.layout
+        agent, member_ids = Agent(*pop.partner("all")), [m.id for m in pop.members]
+    _env(layout, None)
+    with _progress() as progress:
+        progress.add_task(f"collecting, saving and loading {episodes:,} episodes", total=None)
+        r = data_speed.store_roundtrip(layout, episodes, out, agent, member_ids)
+    table = Table("episodes", "file", "bytes / episode", "lossless obs instead", "ratio", "collect s", "save s",
+                  "load s", "stack s", title=f"trajectory store, {layout} "
+                  f"({'population ' + str(population) if population else 'uniformly random players'})")
+    table.add_row(f"{r['episodes']:,}", f"{r['file_bytes'] / 1e6:.1f} MB", f"{r['bytes_per_episode']:.0f}",
+                  f"{r['lossless_obs_bytes'] / 1e9:.1f} GB", f"1/{r['lossless_obs_bytes'] / r['file_bytes']:,.0f}",
+                  f"{r['collect_s']:.1f}", f"{r['save_s']:.1f}", f"{r['load_s']:.1f}", f"{r['to_sequences_s']:.1f}")
+    console.print(table)
+    if json_out:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps(r, indent=1))

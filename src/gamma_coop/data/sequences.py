@@ -62,7 +62,8 @@ def to_sequences(trajectories: list[Trajectory], env: Overcooked | None = None) 
 def covering_windows(seqs: Sequences, chunk: int, rows=None) -> np.ndarray:
     """Windows [K, 4] = (row, player, offset, skip) that cover every step of both players of `rows` exactly once:
     offsets 0, chunk, 2 chunk, ..., the last one moved back to end with the trajectory and told to `skip` the
-    steps its predecessor covered (so replay never runs past length - chunk)."""
+    steps its predecessor covered (so replay never runs past length - chunk). A trajectory whose meta lists
+    `human_seats` (a study game against an agent) contributes only those seats."""
     rows = np.arange(len(seqs)) if rows is None else np.asarray(rows, np.int64)
     lengths = np.repeat(seqs.lengths[rows].astype(np.int64), 2)
     per_player = -(-lengths // chunk)  # windows of each (row, player)
@@ -71,7 +72,9 @@ def covering_windows(seqs: Sequences, chunk: int, rows=None) -> np.ndarray:
     player = np.repeat(np.tile([0, 1], len(rows)), per_player)
     offset = chunk * (np.arange(len(row)) - first)
     moved = np.maximum(np.minimum(offset, np.repeat(lengths, per_player) - chunk), 0)
-    return np.stack([row, player, moved, offset - moved], 1)
+    windows = np.stack([row, player, moved, offset - moved], 1)
+    seats = [set(m.get("human_seats", (0, 1))) for m in seqs.meta]
+    return windows[[p in seats[r] for r, p in windows[:, :2]]] if any(len(s) < 2 for s in seats) else windows
 
 
 def random_windows(rng: np.random.Generator, seqs: Sequences, chunk: int, rows=None) -> np.ndarray:

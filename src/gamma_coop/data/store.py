@@ -111,7 +111,7 @@ def load_trajectories(path: str | Path) -> list[Trajectory]:
     for i, meta in enumerate(header["trajectories"]):
         g, r = int(data["group"][i]), int(data["row"][i])
         try:
-            start = State(**{f: jnp.asarray(data[f"start{g}.{f}"][r]) for f in _STATE_FIELDS})
+            start = State(**{f: data[f"start{g}.{f}"][r] for f in _STATE_FIELDS})
         except KeyError as err:
             fail(f"missing start-state array {err}")
         meta = dict(meta)

@@ -231,13 +231,13 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
         raise CheckpointError(f"no epoch reached a validation KL under the target {cfg.kl_target} "
                               f"(lowest {min(h['val_kl'] for h in history):.1f}); train longer or pick a larger "
                               f"kl_target; the per-epoch metrics are in {out / 'metrics.csv'}")
-    kept = {str(t): state["kept"][i] for i, (t, c) in enumerate(zip(cfg.kl_targets, chosen)) if c is not None}
+    kept = {target_key(t): state["kept"][i] for i, (t, c) in enumerate(zip(cfg.kl_targets, chosen)) if c is not None}
     save_checkpoint(out / MODELS, kept, {"targets": list(kept)})
     env = seqs.env
     manifest = {"format": "gamma-vae-v1", "layout": env.layout.name, "dynamics": env.dynamics,
                 "horizon": env.horizon, "net": dataclasses.asdict(cfg.net), "config": cfg.to_dict(),
                 "data": {"source": source, "trajectories": len(seqs), "train_trajectories": len(train_rows),
-                         "val_trajectories": len(val_rows), "val_windows": len(val_w)},
+                         "val_trajectories": len(val_rows), "val_windows": len(val_w), "val_rows": val_rows.tolist()},
                 "kl_target": cfg.kl_target, "selection": selection, "served": selection[served],
                 "wall_s": time.perf_counter() - t0, **(extra or {})}
     from gamma_coop.populations.artifact import code_version
@@ -268,6 +268,11 @@ def _eval_batch(cfg: VAEConfig, params, batch, key):
     return jnp.stack([recon.sum(), kl.sum(), correct, mask.sum()]).astype(jnp.float32)
 
 
+def target_key(target: float) -> str:
+    """How a KL target names its model in models.npz: 32 -> "32", 7.5 -> "7.5", inf -> "inf"."""
+    return f"{float(target):g}"
+
+
 def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
     """The VAE in `path`: the model of its configured KL target, or of another target that has one."""
     path = Path(path)
@@ -277,7 +282,7 @@ def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
     try:
         manifest = json.loads(mpath.read_text())
         net = VAEConfig.from_dict(manifest["net"])
-        target = str(manifest["kl_target"] if kl_target is None else kl_target)
+        target = target_key(manifest["kl_target"] if kl_target is None else kl_target)
         template = init_vae(net, jax.random.PRNGKey(0), example_obs(manifest["layout"], net.obs))
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
         raise CheckpointError(f"{mpath}: malformed manifest ({type(e).__name__}: {e})") from None

@@ -1,0 +1,69 @@
+"""The data / BC / VAE commands end to end on a tiny untrained population, and their refusals."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+from typer.testing import CliRunner
+
+from gamma_coop.cli import app
+from gamma_coop.nets.policy import NetConfig, PolicyNet
+from gamma_coop.populations.artifact import Member, save_population
+
+runner = CliRunner()
+
+
+def _tiny_population(path):
+    net = NetConfig(obs="featurized", hidden=(8,))
+    params = jax.tree.map(lambda *x: jnp.stack(x), *[
+        PolicyNet(net).init(jax.random.PRNGKey(i), jnp.zeros((1, 1)), jnp.zeros((1, 96)), jnp.ones(1, bool))
+        for i in range(3)])
+    members = [Member("a", 0, "final", 0, 0.0), Member("b", 1, "final", 0, 0.0), Member("c", 2, "final", 0, 0.0, True)]
+    return save_population(path, method="test", layout="cramped_room", dynamics="old", horizon=400, net=net,
+                           members=members, params=params, config={})
+
+
+def test_collect_bc_vae_finetune_eval(tmp_path):
+    pop = _tiny_population(tmp_path / "pop")
+    data = tmp_path / "data.npz"
+    r = runner.invoke(app, ["data", "collect", "--population", str(pop), "--episodes", "8", "--heldout-episodes", "2",
+                            "--out", str(data)])
+    assert r.exit_code == 0, r.output
+    assert "train" in r.output and "heldout" in r.output
+    r = runner.invoke(app, ["data", "collect", "--population", str(pop), "--episodes", "8", "--out", str(data)])
+    assert r.exit_code == 2 and "exists" in r.output
+    r = runner.invoke(app, ["train", "bc", "--data", str(data), "--split", "train", "--max-epochs", "2",
+                            "--out", str(tmp_path / "bc")])
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "bc" / "manifest.json").read_text())["method"] == "bc"
+    r = runner.invoke(app, ["train", "vae", "--data", str(data), "--epochs", "2", "--kl-target", "150",
+                            "--out", str(tmp_path / "vae")])
+    assert r.exit_code == 0, r.output
+    assert "KL target" in r.output
+    r = runner.invoke(app, ["vae", "eval", "--vae", str(tmp_path / "vae"), "--data", str(data),
+                            "--bc", str(tmp_path / "bc"), "--samplers", "prior", "--samples", "2"])
+    assert r.exit_code == 0, r.output
+    assert "BC" in r.output and "under z ~ prior" in r.output
+    r = runner.invoke(app, ["vae", "eval", "--vae", str(tmp_path / "vae"), "--validation"])
+    assert r.exit_code == 0 and "validation trajectories" in r.output, r.output
+    r = runner.invoke(app, ["vae", "finetune", "--vae", str(tmp_path / "vae"), "--human-data", str(data),
+                            "--mode", "xft", "--out", str(tmp_path / "ft")])
+    assert r.exit_code == 2 and "--mode must be one of dft, fft" in r.output
+    r = runner.invoke(app, ["vae", "finetune", "--vae", str(tmp_path / "vae"), "--human-data", str(data),
+                            "--mode", "fft", "--epochs", "1", "--out", str(tmp_path / "ft")])
+    assert r.exit_code == 0 and "z_bar" in r.output, r.output
+    r = runner.invoke(app, ["vae", "eval", "--vae", str(tmp_path / "ft"), "--data", str(data),
+                            "--samplers", "human", "--samples", "2"])
+    assert r.exit_code == 0 and "under z ~ human" in r.output, r.output
+
+
+def test_bad_data_and_models_are_refused(tmp_path):
+    r = runner.invoke(app, ["train", "bc", "--data", "human:validation", "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "splits train, test" in r.output
+    r = runner.invoke(app, ["train", "vae", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "no such trajectory file" in r.output
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    r = runner.invoke(app, ["train", "bc", "--data", str(tmp_path / "bad.npz"), "--out", str(tmp_path / "x")])
+    assert r.exit_code == 2 and "corrupt" in r.output
+    r = runner.invoke(app, ["vae", "eval", "--vae", str(tmp_path), "--data", "human:test"])
+    assert r.exit_code == 2 and "not a VAE" in r.output
