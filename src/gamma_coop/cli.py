@@ -23,6 +23,10 @@ eval_app = typer.Typer(help="Evaluate agents: a pair (both seats), or a populati
 app.add_typer(bench_app, name="bench")
 app.add_typer(train_app, name="train")
 app.add_typer(eval_app, name="eval")
+from gamma_coop.study.cli import bench_study, play, study_app  # noqa: E402  (imports only typer and rich)
+app.add_typer(study_app, name="study")
+app.command("play")(play)
+bench_app.command("study")(bench_study)
 
 console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
 err_console = Console(stderr=True, soft_wrap=True)

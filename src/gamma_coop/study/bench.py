@@ -1,0 +1,226 @@
+"""The load benchmark: a study server in its own process and N scripted participants, each a websocket client
+on loopback pressing random keys, all playing at once. Tick intervals come from the server's own tick times
+as committed to the database (`steps.at_ms`); lost steps are those of the horizon missing from it.
+
+`ServerProcess` (start `gamma study serve` in a subprocess, wait until it answers, stop or SIGKILL it) is also
+what the fault and browser tests use.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import json
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+ADMIN_TOKEN_ENV = "GAMMA_STUDY_ADMIN_TOKEN"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ServerProcess:
+    """`gamma study serve --config CONFIG` on a free loopback port, in a subprocess (its output in `log`)."""
+
+    def __init__(self, config: Path, admin_token: str = "bench-admin-token", startup_timeout_s: float = 180):
+        self.config, self.admin_token, self.timeout = Path(config), admin_token, startup_timeout_s
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = self.config.with_suffix(f".{self.port}.log")
+        self.process: Optional[subprocess.Popen] = None
+
+    def start(self) -> "ServerProcess":
+        env = {**os.environ, ADMIN_TOKEN_ENV: self.admin_token, "JAX_PLATFORMS": "cpu"}
+        with open(self.log, "wb") as log:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "gamma_coop.study.cli", "serve", "--config", str(self.config),
+                 "--port", str(self.port), "--status-every", "0"], stdout=log, stderr=subprocess.STDOUT, env=env)
+        self._wait_ready()
+        return self
+
+    def _wait_ready(self) -> None:
+        import httpx
+        deadline = time.monotonic() + self.timeout
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"the study server exited with {self.process.returncode}:\n{self.log.read_text()}")
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.2)
+        self.kill()
+        raise RuntimeError(f"the study server did not answer within {self.timeout:.0f} s:\n{self.log.read_text()}")
+
+    def stop(self) -> int:
+        """Ctrl-C, as a person would stop it: running games are closed as incomplete."""
+        if self.process and self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+            try:
+                self.process.wait(30)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        return self.process.returncode
+
+    def kill(self) -> None:
+        if self.process and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+    def __enter__(self) -> "ServerProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def write_config(folder: Path, layout: str, agent_source: str, tick_ms: int, horizon: int, **study) -> Path:
+    """A study of one round with no pages around it: the game starts as soon as a participant joins."""
+    lines = ["[study]", f'database = "sqlite:///{folder / "study.db"}"', f"tick_ms = {tick_ms}",
+             f"horizon = {horizon}", "countdown_s = 0", 'agent_roots = ["."]']
+    lines += [f"{k} = {json.dumps(v)}" for k, v in study.items()]
+    lines += ["", "[[agents]]", 'name = "agent"', f"source = {json.dumps(agent_source)}", "",
+              "[rounds]", f"layouts = [{json.dumps(layout)}]", "survey = false", ""]
+    path = folder / "study.toml"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def untrained_population(folder: Path, layout: str) -> Path:
+    """A population of one member with the paper's network (CNN [32, 64, 32] + 64 + GRU 64) at its random
+    initialisation: the inference cost of a real agent, without training one."""
+    import jax
+    import jax.numpy as jnp
+
+    from gamma_coop.nets.policy import NetConfig, PolicyNet
+    from gamma_coop.overcooked import Overcooked
+    from gamma_coop.populations.artifact import Member, save_population
+    env = Overcooked(layout)
+    net = NetConfig(torso="cnn", obs="lossless", hidden=(64,), gru=64, activation="relu")
+    obs = jnp.zeros((1, env.width, env.height, 26))
+    params = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), obs, jnp.ones(1, bool))
+    params = jax.tree.map(lambda p: p[None], params)
+    member = Member("init", 0, "init", 0, 0.0)
+    return save_population(folder / "untrained", method="untrained", layout=env.layout.name, dynamics=env.dynamics,
+                           horizon=env.horizon, net=net, members=[member], params=params, config={})
+
+
+async def scripted_participant(base_url: str, seed: int, key_rate_hz: float = 4.0, pid: str = "") -> dict:
+    """Join, play the game pressing random keys, return what this client saw."""
+    import httpx
+    import websockets
+    rng = random.Random(seed)
+    async with httpx.AsyncClient(base_url=base_url) as http:
+        response = await http.get("/join", params={"pid": pid or f"bench{seed}"})
+        token = response.headers["location"].rsplit("/", 1)[-1]
+    arrivals, errors, end = [], [], None
+    async with websockets.connect(base_url.replace("http", "ws", 1) + f"/ws/{token}") as ws:
+        async def press():
+            while True:
+                await asyncio.sleep(rng.expovariate(key_rate_hz))
+                await ws.send(json.dumps({"type": "action", "action": rng.randrange(6)}))
+
+        presser = asyncio.create_task(press())
+        try:
+            async for raw in ws:
+                message = json.loads(raw)
+                if message["type"] == "state":
+                    arrivals.append(time.monotonic())
+                elif message["type"] == "error":
+                    errors.append(message["error"])
+                elif message["type"] == "end":
+                    end = message
+                    break
+        finally:
+            presser.cancel()
+    return {"token": token, "arrivals": arrivals, "errors": errors, "end": end}
+
+
+@dataclasses.dataclass
+class BenchResult:
+    games: int
+    tick_ms: int
+    horizon: int
+    complete: int
+    steps_recorded: int
+    lost_steps: int
+    agent_late_steps: int
+    tick_p50_ms: float
+    tick_p99_ms: float
+    tick_max_ms: float
+    client_p50_ms: float
+    client_p99_ms: float
+    client_errors: int
+    wall_s: float
+    load_before: tuple
+    load_after: tuple
+    other_processes: list
+
+
+def busy_processes(limit: int = 5) -> list[str]:
+    """What else is using the CPU (the machine is shared): the top processes by CPU share."""
+    try:
+        out = subprocess.run(["ps", "-eo", "pcpu,etime,comm", "--sort=-pcpu"], capture_output=True, text=True,
+                             timeout=5).stdout.splitlines()[1:limit + 1]
+    except (OSError, subprocess.SubprocessError):
+        return []
+    return [" ".join(line.split()) for line in out]
+
+
+def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150, horizon: int = 400,
+              agent: str = "untrained", folder: Optional[Path] = None, progress=lambda message: None) -> BenchResult:
+    from gamma_coop.study.storage import COMPLETE, Database, Game, StepRow
+    from sqlalchemy import select
+    folder = Path(folder or tempfile.mkdtemp(prefix="study-bench-"))
+    folder.mkdir(parents=True, exist_ok=True)
+    source = f"population:{untrained_population(folder, layout).name}" if agent == "untrained" else agent
+    config = write_config(folder, layout, source, tick_ms, horizon)
+    progress("starting the server (compiling the env and the agent)")
+    load_before = os.getloadavg()
+    with ServerProcess(config) as server:
+        progress(f"{games} participants playing {horizon} steps at {tick_ms} ms")
+        start = time.monotonic()
+
+        async def everyone():
+            return await asyncio.gather(*[scripted_participant(server.url, i) for i in range(games)])
+
+        clients = asyncio.run(everyone())
+        wall = time.monotonic() - start
+        load_after = os.getloadavg()
+        others = busy_processes()
+    db = Database(f"sqlite:///{folder / 'study.db'}")
+    with db.session() as s:
+        rows = s.scalars(select(Game)).all()
+        intervals, recorded = [], 0
+        for g in rows:
+            at = np.array(s.scalars(select(StepRow.at_ms).where(StepRow.game_id == g.id).order_by(StepRow.t)).all())
+            recorded += len(at)
+            intervals.append(np.diff(at))
+    db.close()
+    intervals = np.concatenate(intervals) if intervals else np.zeros(0)
+    client = np.concatenate([np.diff(c["arrivals"]) * 1e3 for c in clients])
+    pct = lambda x, q: float(np.percentile(x, q)) if len(x) else float("nan")
+    return BenchResult(
+        games=games, tick_ms=tick_ms, horizon=horizon, complete=sum(g.status == COMPLETE for g in rows),
+        steps_recorded=recorded, lost_steps=games * horizon - recorded,
+        agent_late_steps=sum(g.agent_late_steps for g in rows), tick_p50_ms=pct(intervals, 50),
+        tick_p99_ms=pct(intervals, 99), tick_max_ms=float(intervals.max()) if len(intervals) else float("nan"),
+        client_p50_ms=pct(client, 50), client_p99_ms=pct(client, 99),
+        client_errors=sum(len(c["errors"]) for c in clients), wall_s=wall, load_before=load_before,
+        load_after=load_after, other_processes=others)

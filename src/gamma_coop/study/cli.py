@@ -1,0 +1,228 @@
+"""`gamma study serve | export | report`, `gamma play` and `gamma bench study`. The web stack (the `study`
+extra) is imported only inside the commands, so `gamma --help` works without it."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import tempfile
+import time
+import webbrowser
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+study_app = typer.Typer(help="The human study: serve it, export its games, report its results.",
+                        no_args_is_help=True, pretty_exceptions_enable=False)
+console = Console(soft_wrap=True)
+err_console = Console(stderr=True, soft_wrap=True)
+ADMIN_TOKEN_ENV = "GAMMA_STUDY_ADMIN_TOKEN"
+
+
+def _fail(message: str) -> None:
+    err_console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(2)
+
+
+def _need_study_extra() -> None:
+    try:
+        import fastapi, sqlalchemy, uvicorn  # noqa: F401
+    except ImportError as err:
+        _fail(f"the study needs its extra packages ({err.name} is missing): pip install 'gamma-coop[study]'")
+
+
+def _config(path: Path):
+    _need_study_extra()
+    from gamma_coop.study.config import StudyConfigError, load_config
+    try:
+        return load_config(path)
+    except StudyConfigError as err:
+        _fail(str(err))
+
+
+def _database(config: Optional[Path], db: Optional[str]):
+    """The study database, named by the config (its [study].database) or directly by --db URL."""
+    if (config is None) == (db is None):
+        _fail("give either --config STUDY.toml or --db URL")
+    url = _config(config).database_url if config else db
+    if url.startswith("sqlite:///") and not Path(url.removeprefix("sqlite:///")).is_file():
+        _fail(f"{url}: no such database (has the study been served yet?)")
+    from gamma_coop.study.storage import Database
+    return Database(url)
+
+
+def _prepare(runtime) -> None:
+    from gamma_coop.study.agents import AgentSourceError
+    with err_console.status("preparing") as status:
+        try:
+            runtime.prepare(progress=lambda message: status.update(message))
+        except (AgentSourceError, ValueError) as err:
+            _fail(str(err))
+    if runtime.interrupted_games:
+        err_console.print(f"[yellow]{runtime.interrupted_games} games left running by an earlier server are now "
+                          f"marked incomplete[/]")
+
+
+def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: None) -> None:
+    """Run the app until Ctrl-C, printing a status line every `status_every` seconds and a summary at the end."""
+    import uvicorn
+
+    from gamma_coop.study.server import create_app
+    app = create_app(runtime)
+    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=64 * 1024,
+                                           ws_ping_interval=20))
+    started = time.monotonic()
+
+    async def main():
+        async def status():
+            while status_every > 0:
+                await asyncio.sleep(status_every)
+                err_console.print(f"[dim]{time.strftime('%H:%M:%S')}[/] {runtime.status_line()}")
+
+        task = asyncio.create_task(status())
+        on_ready()
+        try:
+            await server.serve()
+        finally:
+            task.cancel()
+
+    asyncio.run(main())
+    err_console.print(f"[bold]stopped after {time.monotonic() - started:.0f} s[/]: {runtime.status_line()}")
+
+
+@study_app.command("serve")
+def serve(config: Path = typer.Option(..., help="the study's TOML config"),
+          host: str = typer.Option("127.0.0.1", help="address to listen on"),
+          port: int = typer.Option(8000, help="port to listen on"),
+          status_every: float = typer.Option(30.0, help="seconds between status lines (0: none)")):
+    """Serve the study: participants start at /join (or an admin invite link); admins at /admin."""
+    cfg = _config(config)
+    from gamma_coop.study.server import Runtime
+    token = os.environ.get(ADMIN_TOKEN_ENV)
+    runtime = Runtime(cfg, token)
+    _prepare(runtime)
+    base = f"http://{host}:{port}"
+    err_console.print(f"[bold]{cfg.study.title}[/]: {len(cfg.agents)} agents, rounds on "
+                      f"{', '.join(cfg.rounds.layouts)}, tick {cfg.study.tick_ms} ms, database {cfg.database_url}")
+    err_console.print(f"participants: {base}/join    admin: {base}/admin  (token "
+                      + (f"from ${ADMIN_TOKEN_ENV})" if token else f"{runtime.admin_token}; set ${ADMIN_TOKEN_ENV} "
+                         f"to choose it)"))
+    _serve(runtime, host, port, status_every)
+
+
+@study_app.command("export")
+def export(out: Path = typer.Option(..., help="trajectory file (.npz) to write"),
+           config: Optional[Path] = typer.Option(None, help="the study's config (names its database)"),
+           db: Optional[str] = typer.Option(None, help="or the database's SQLAlchemy URL"),
+           practice: bool = typer.Option(False, help="also export practice games"),
+           incomplete: bool = typer.Option(False, help="also export games that were cut off"),
+           attentive_only: bool = typer.Option(False, help="leave out participants who failed the attention check")):
+    """Export games to the trajectory store, for BC training and `gamma vae finetune --human-data FILE`."""
+    _need_study_extra()
+    from rich.progress import Progress
+
+    from gamma_coop.study.export import NoGamesError, check_replay, export_games
+    database = _database(config, db)
+    try:
+        with Progress(console=err_console, transient=True) as progress:
+            task = progress.add_task("exporting games", total=None)
+            path, games, steps = export_games(database, out, practice, incomplete, attentive_only,
+                                              progress=lambda d, t: progress.update(task, completed=d, total=t))
+    except NoGamesError as err:
+        _fail(str(err))
+    problems = check_replay(path)
+    for line in problems[:5]:
+        err_console.print(f"[yellow]mismatch:[/] {line}")
+    console.print(f"wrote {path}: {games} games, {steps} steps; replayed through the env: "
+                  f"{games - len(problems)}/{games} reproduce their recorded rewards")
+    if problems:
+        raise typer.Exit(1)
+
+
+@study_app.command("report")
+def report(out: Path = typer.Option(Path("study_report"), help="folder for report.md and its PNGs"),
+           config: Optional[Path] = typer.Option(None, help="the study's config (names its database)"),
+           db: Optional[str] = typer.Option(None, help="or the database's SQLAlchemy URL"),
+           all_participants: bool = typer.Option(False, help="keep participants who failed the attention check")):
+    """Scores per agent (mean +- SE), Welch t-tests with Holm-Bonferroni, Likert plots: report.md + PNGs."""
+    _need_study_extra()
+    from gamma_coop.study.report import build_report, write_report
+    database = _database(config, db)
+    title = _config(config).study.title if config else "Study"
+    with err_console.status("computing the report"):
+        result = build_report(database, attentive_only=not all_participants)
+        path = write_report(result, out, title)
+    table = Table("layout", "agent", "rounds", "score (mean +- SE)", title="team score per agent")
+    for r in result.scores:
+        table.add_row(r.layout, r.agent, str(r.n), f"{r.mean:.1f} +- {r.se:.1f}")
+    console.print(table)
+    significant = sum(c.p_holm < 0.05 for c in result.comparisons)
+    console.print(f"wrote {path} ({len(result.comparisons)} comparisons, {significant} significant after Holm; "
+                  f"{len(result.likert)} rating plots); {result.participants} participants, "
+                  f"{result.excluded} left out")
+
+
+def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. population:runs/fcp:s0-final, "
+                                   "scripted:random, scripted:stay"),
+         layout: str = typer.Option("cramped_room", help="layout name"),
+         host: str = typer.Option("127.0.0.1", help="address to listen on"),
+         port: int = typer.Option(8000, help="port to listen on"),
+         tick_ms: int = typer.Option(150, help="milliseconds per step"),
+         horizon: int = typer.Option(400, help="steps in the game"),
+         open_browser: bool = typer.Option(True, "--open/--no-open", help="open the game in the browser"),
+         db: Optional[Path] = typer.Option(None, help="SQLite file to keep the game in (default: a temporary one)")):
+    """Play one game in the browser with an agent (a local study of one round; Ctrl-C to stop)."""
+    _need_study_extra()
+    from gamma_coop.study.config import StudyConfigError, parse_config
+    from gamma_coop.study.server import Runtime
+    database = db.resolve() if db else Path(tempfile.mkdtemp(prefix="gamma-play-")) / "play.db"
+    data = {"study": {"title": "gamma play", "database": f"sqlite:///{database}", "tick_ms": tick_ms,
+                      "horizon": horizon, "agent_roots": ["."]},
+            "agents": [{"name": "agent", "source": agent}], "rounds": {"layouts": [layout], "survey": False}}
+    try:
+        config = parse_config(data, Path.cwd(), "gamma play")
+    except StudyConfigError as err:
+        _fail(str(err))
+    runtime = Runtime(config)
+    _prepare(runtime)
+    url = f"http://{host}:{port}/s/{runtime.enroll('local').token}"
+    console.print(f"play {agent} on {layout}: [bold]{url}[/]  (the game is kept in {database}; Ctrl-C to stop)")
+    _serve(runtime, host, port, status_every=0, on_ready=(lambda: webbrowser.open(url)) if open_browser else
+           (lambda: None))
+
+
+def bench_study(games: int = typer.Option(20, min=1, help="concurrent scripted participants"),
+                layout: str = typer.Option("cramped_room", help="layout name"),
+                tick_ms: int = typer.Option(150, help="target tick, milliseconds"),
+                horizon: int = typer.Option(400, help="steps per game"),
+                agent: str = typer.Option("untrained", help="'untrained' (the paper's CNN + GRU at its random "
+                                          "initialisation) or an agent source")):
+    """Concurrent scripted participants over loopback: tick interval p50/p99 against the target, lost steps."""
+    _need_study_extra()
+    from gamma_coop.study.bench import run_bench
+    with err_console.status("benchmark") as status:
+        try:
+            r = run_bench(games, layout, tick_ms, horizon, agent, progress=lambda message: status.update(message))
+        except RuntimeError as err:
+            _fail(str(err))
+    table = Table("measure", "value", "target", title=f"study load: {games} games x {horizon} steps on {layout} "
+                  f"({r.wall_s:.0f} s)")
+    table.add_row("tick interval p50 (server)", f"{r.tick_p50_ms:.1f} ms", f"{tick_ms} ms")
+    table.add_row("tick interval p99 (server)", f"{r.tick_p99_ms:.1f} ms", f"{tick_ms} ms")
+    table.add_row("tick interval max (server)", f"{r.tick_max_ms:.1f} ms", "")
+    table.add_row("state arrival p50 / p99 (clients)", f"{r.client_p50_ms:.1f} / {r.client_p99_ms:.1f} ms",
+                  f"{tick_ms} ms")
+    table.add_row("games complete", f"{r.complete}/{r.games}", f"{r.games}")
+    table.add_row("steps recorded / lost", f"{r.steps_recorded} / {r.lost_steps}", "0 lost")
+    table.add_row("agent late steps (STAY)", str(r.agent_late_steps), "0")
+    table.add_row("errors sent to clients", str(r.client_errors), "0")
+    console.print(table)
+    console.print(f"load average before {r.load_before[0]:.2f}, after {r.load_after[0]:.2f}; busiest processes: "
+                  + "; ".join(r.other_processes))
+
+
+if __name__ == "__main__":  # `python -m gamma_coop.study.cli serve ...` (what the tests and the benchmark run)
+    study_app()

@@ -1,0 +1,84 @@
+"""Study games -> the trajectory store (`data.store`), the same kind of file as the converted 2019 human data.
+
+Each game becomes one Trajectory: its recorded start state, joint actions and rewards. Metadata says which
+seats were human (`human_seats`), who sat where (`player_ids`: "study-p<participant id>" or "agent-<name>"),
+the participant ids, the agent and its member, the round and the game id, so a BC trainer can keep only the
+human seats. By default only complete rounds are exported (not practice, not games cut off).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from sqlalchemy import select
+
+from gamma_coop.data.store import Trajectory, save_trajectories
+from gamma_coop.study.storage import COMPLETE, INCOMPLETE, Database, Game, Participant, StepRow, state_from_json
+
+
+class NoGamesError(ValueError):
+    pass
+
+
+def select_games(db: Database, practice: bool = False, incomplete: bool = False,
+                 attentive_only: bool = False) -> list[Game]:
+    statuses = [COMPLETE, INCOMPLETE] if incomplete else [COMPLETE]
+    kinds = ["game", "practice"] if practice else ["game"]
+    with db.session() as s:
+        games = list(s.scalars(select(Game).where(Game.status.in_(statuses), Game.kind.in_(kinds))
+                               .order_by(Game.started_at)))
+        if attentive_only:
+            failed = set(s.scalars(select(Participant.id).where(Participant.attention_passed.is_(False))))
+            games = [g for g in games if not {g.participant0_id, g.participant1_id} & failed]
+    return games
+
+
+def game_trajectory(db: Database, game: Game) -> Trajectory:
+    with db.session() as s:
+        rows = s.execute(select(StepRow.t, StepRow.action0, StepRow.action1, StepRow.reward)
+                         .where(StepRow.game_id == game.id).order_by(StepRow.t)).all()
+    t = np.array([r.t for r in rows], np.int64)
+    if not np.array_equal(t, np.arange(len(rows))):
+        raise ValueError(f"game {game.id}: its steps are not 0..{len(rows) - 1}")
+    participants = [game.participant0_id, game.participant1_id]
+    return Trajectory(
+        layout=game.layout, dynamics=game.dynamics, start=state_from_json(game.start_state),
+        actions=np.array([[r.action0, r.action1] for r in rows], np.int8).reshape(-1, 2),
+        rewards=np.array([r.reward for r in rows], np.float32),
+        meta={"source": "study", "split": "study", "game_id": game.id, "kind": game.kind, "round": game.round,
+              "status": game.status, "score": game.score, "tick_ms": game.tick_ms,
+              "human_seats": [i for i, p in enumerate(participants) if p is not None],
+              "participant_ids": participants,
+              "player_ids": [f"study-p{p}" if p is not None else f"agent-{game.agent}" for p in participants],
+              "agent": game.agent, "agent_source": game.agent_source, "agent_identity": game.agent_identity,
+              "agent_late_steps": game.agent_late_steps})
+
+
+def export_games(db: Database, out: str | Path, practice: bool = False, incomplete: bool = False,
+                 attentive_only: bool = False, progress=lambda done, total: None) -> tuple[Path, int, int]:
+    """Write the selected games to `out`. Returns (path, games, steps)."""
+    games = select_games(db, practice, incomplete, attentive_only)
+    if not games:
+        raise NoGamesError(f"{db.url}: no {'complete ' if not incomplete else ''}games to export")
+    trajectories = []
+    for i, game in enumerate(games):
+        trajectories.append(game_trajectory(db, game))
+        progress(i + 1, len(games))
+    path = save_trajectories(out, trajectories, extra={"source": "study"})
+    return path, len(trajectories), sum(len(t) for t in trajectories)
+
+
+def check_replay(path: str | Path) -> list[str]:
+    """Replay every trajectory of an exported file through the env: the problems found (none: all match)."""
+    from gamma_coop.data.store import load_trajectories, replay_states
+    from gamma_coop.overcooked import Overcooked
+    problems = []
+    envs: dict[tuple, Overcooked] = {}
+    for t in load_trajectories(path):
+        env = envs.setdefault((t.layout, t.dynamics), Overcooked(t.layout, t.dynamics))
+        _, rewards, _ = replay_states(env, t.start, t.actions)
+        if not np.array_equal(np.asarray(rewards), t.rewards) or float(t.rewards.sum()) != t.meta["score"]:
+            problems.append(f"game {t.meta['game_id']}: replayed return {float(np.asarray(rewards).sum())}, "
+                            f"recorded {t.meta['score']}")
+    return problems

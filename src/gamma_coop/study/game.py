@@ -1,0 +1,212 @@
+"""One real-time game, owned by the server.
+
+The game advances on a fixed tick (150 ms by default: 400 steps in 60 s, as in the paper and the 2019 data),
+scheduled on absolute deadlines (start + k * tick), so work done in a tick never shifts the next one. Each tick
+a human seat plays the latest key received since the previous tick (no key: STAY); keys never queue up.
+
+An agent seat never holds up a tick: right after each step its next action is computed in a worker thread
+(jitted inference, with the recurrent state kept per game). The tick takes the action if it is ready; if not,
+the agent STAYs for that tick (counted as a late step) and the action is used at the first tick after it
+arrives. The agent thus always acts on the last state it saw, and its recurrent state sees every state it
+acted on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import functools
+import time
+from typing import Awaitable, Callable, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gamma_coop.nets.policy import observe
+from gamma_coop.overcooked import layouts as L
+from gamma_coop.overcooked.env import NUM_ACTIONS, SOUP, STAY, Overcooked, State
+from gamma_coop.study.agents import StudyAgent
+
+
+class Engine:
+    """The env of one (layout, dynamics, horizon), its jitted step and the encoding of states for the client;
+    shared by every game on it."""
+
+    def __init__(self, env: Overcooked):
+        self.env = env
+        self._step = jax.jit(lambda state, actions: env.step(None, state, actions)[:2])
+        self._terrain = env.layout.terrain.T.reshape(-1)      # cell order x * H + y, as the state's
+        self._recipe_time = env.layout.recipe_time
+
+    def step(self, state: State, actions: tuple[int, int]) -> tuple[State, float]:
+        state, reward = self._step(state, np.asarray(actions, np.int32))
+        return state, float(reward)
+
+    def warm_up(self) -> None:
+        self.step(self.env.initial_state(), (STAY, STAY))
+
+    def layout_message(self) -> dict:
+        return {"grid": list(self.env.layout.grid), "width": self.env.width, "height": self.env.height,
+                "name": self.env.layout.name}
+
+    def encode(self, state: State) -> dict:
+        """The compact JSON of a state the client draws: players [x, y, dir, held, onions, tomatoes] and objects
+        [x, y, kind, onions, tomatoes, tick, cook_time, in_pot] (tick -1: idle)."""
+        s = jax.device_get(state)
+        height = self.env.height
+        players = [[int(s.pos[p, 0]), int(s.pos[p, 1]), int(s.dir[p]), int(s.held[p]),
+                    int(s.held_soup[p, 0]), int(s.held_soup[p, 1])] for p in range(2)]
+        objects = []
+        for c in np.nonzero(s.obj)[0]:
+            onions, tomatoes = (int(v) for v in s.soup[c])
+            is_soup = s.obj[c] == SOUP
+            objects.append([int(c // height), int(c % height), int(s.obj[c]), onions, tomatoes, int(s.tick[c]),
+                            int(self._recipe_time[onions, tomatoes]) if is_soup else 0,
+                            int(self._terrain[c] == L.POT)])
+        return {"t": int(s.timestep), "players": players, "objects": objects}
+
+
+class CompiledAgent:
+    """An agent's jitted act for one engine: (params_i, partner_state, state, seat, key) -> action. Shared by
+    every game of that agent on that layout; `warm_up` compiles it for both seats before the first game."""
+
+    def __init__(self, agent: StudyAgent, engine: Engine):
+        self.agent, self.engine = agent, engine
+        partner, env = agent.partner, engine.env
+
+        def act(params_i, partner_state, state, seat, key):
+            batch = jax.tree.map(lambda x: x[None], state)
+            obs = observe(env, partner.obs, batch)[0, seat]
+            return partner.act(params_i, partner_state, obs, key)
+
+        self._act = jax.jit(act)
+        self._init = jax.jit(partner.init)
+        self._select = jax.jit(partner.select)
+
+    def start(self, identity: int, key: jax.Array):
+        """(params_i, initial partner state) of one identity."""
+        params_i = self._select(self.agent.params, jnp.asarray(identity))
+        return params_i, self._init(params_i, key)
+
+    def act(self, params_i, partner_state, state: State, seat: int, key) -> tuple[int, object]:
+        action, partner_state = self._act(params_i, partner_state, state, jnp.asarray(seat), key)
+        return int(action), partner_state
+
+    def warm_up(self) -> None:
+        params_i, partner_state = self.start(0, jax.random.PRNGKey(0))
+        for seat in (0, 1):
+            self.act(params_i, partner_state, self.engine.env.initial_state(), seat, jax.random.PRNGKey(0))
+
+
+Think = Callable[[State], int]
+
+
+class AgentSeat:
+    """The agent's side of one game: its params, recurrent state and PRNG key, and the action in the making."""
+
+    def __init__(self, compiled: CompiledAgent, identity: int, seat: int, key: jax.Array,
+                 executor: concurrent.futures.Executor):
+        self.compiled, self.identity, self.seat, self.executor = compiled, identity, seat, executor
+        self._key, init_key = jax.random.split(key)
+        self._params, self._partner_state = compiled.start(identity, init_key)
+        self._pending: Optional[concurrent.futures.Future] = None
+
+    def think(self, state: State) -> None:
+        """Start computing the action for `state` (unless the previous one is still being computed)."""
+        if self._pending is None:
+            self._pending = self.executor.submit(self._compute, state)
+
+    def take_action(self) -> Optional[int]:
+        """The computed action, or None if it is not ready yet (never waits)."""
+        if self._pending is None or not self._pending.done():
+            return None
+        action, self._pending = self._pending.result(), None
+        return action
+
+    def _compute(self, state: State) -> int:
+        self._key, key = jax.random.split(self._key)
+        action, self._partner_state = self.compiled.act(self._params, self._partner_state, state, self.seat, key)
+        return action
+
+
+class Game:
+    """A game between two seats, each a human (None) or an AgentSeat. `press` records a human's key; `tick`
+    plays one step; `run` ticks on schedule until the horizon (or `stop`)."""
+
+    def __init__(self, game_id: str, engine: Engine, seats: list[Optional[AgentSeat]], start: State,
+                 tick_s: float, on_step: Callable[["Game", tuple[int, int], float], None] = lambda *a: None):
+        self.id, self.engine, self.seats, self.tick_s, self.on_step = game_id, engine, seats, tick_s, on_step
+        self.state, self.t, self.score = start, 0, 0.0
+        self.horizon = engine.env.horizon
+        self._keys: list[Optional[int]] = [None, None]
+        self.agent_late_steps = 0
+        self.rejected_messages = 0
+        self.tick_times: list[float] = []     # monotonic time of every tick
+        self.stopped = False
+        for seat in seats:
+            if seat is not None:
+                seat.think(start)
+
+    @property
+    def human_seats(self) -> list[int]:
+        return [i for i, seat in enumerate(self.seats) if seat is None]
+
+    @property
+    def done(self) -> bool:
+        return self.t >= self.horizon
+
+    def press(self, seat: int, action: int) -> None:
+        """A human's key: the latest one before a tick is what that tick plays."""
+        if self.seats[seat] is not None or not 0 <= action < NUM_ACTIONS:
+            raise ValueError(f"seat {seat} cannot play action {action}")
+        self._keys[seat] = action
+
+    def tick(self) -> tuple[tuple[int, int], float]:
+        actions = []
+        for i, seat in enumerate(self.seats):
+            if seat is None:
+                action = self._keys[i]
+            else:
+                action = seat.take_action()
+                self.agent_late_steps += action is None
+            actions.append(STAY if action is None else action)
+        self._keys = [None, None]
+        joint = (actions[0], actions[1])
+        self.state, reward = self.engine.step(self.state, joint)
+        self.t += 1
+        self.score += reward
+        self.tick_times.append(time.monotonic())
+        for seat in self.seats:
+            if seat is not None:
+                seat.think(self.state)
+        self.on_step(self, joint, reward)
+        return joint, reward
+
+    async def run(self, after_tick: Callable[["Game"], Optional[Awaitable]] = lambda game: None) -> None:
+        """Tick on absolute deadlines until the horizon or `stop()`. If the loop falls more than a tick behind
+        (an overloaded machine), the schedule restarts from now rather than bursting to catch up."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.tick_s
+        while not self.done and not self.stopped:
+            await asyncio.sleep(max(0.0, deadline - loop.time()))
+            if self.stopped:
+                break
+            self.tick()
+            result = after_tick(self)
+            if result is not None:
+                await result
+            deadline += self.tick_s
+            if loop.time() > deadline + self.tick_s:
+                deadline = loop.time() + self.tick_s
+
+    def stop(self) -> None:
+        self.stopped = True
+
+    def tick_intervals_ms(self) -> np.ndarray:
+        return np.diff(np.asarray(self.tick_times)) * 1e3
+
+
+@functools.lru_cache(maxsize=None)
+def engine_for(layout: str, dynamics: Optional[str], horizon: int) -> Engine:
+    return Engine(Overcooked(layout, dynamics=dynamics, horizon=horizon))

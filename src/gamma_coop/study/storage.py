@@ -1,0 +1,233 @@
+"""Study storage: SQLAlchemy tables (SQLite by default, any SQLAlchemy URL) and the writer thread.
+
+Every game's rows go through one `Recorder` thread, in the order they happened, committed in one transaction
+per flush (every 0.1 s by default): a game row (with its start state, so it replays exactly) before its steps,
+its steps before the row that marks it complete. A game is therefore complete in the database only together
+with all of its steps, and a game cut off (server killed, everyone gone) keeps every step committed so far and
+is marked incomplete: by `mark_interrupted_games` at the next start, or when it is abandoned.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import logging
+import queue
+import threading
+import time
+from datetime import datetime, timezone
+from typing import Any, Optional
+
+import jax.numpy as jnp
+import numpy as np
+from sqlalchemy import JSON, Float, ForeignKey, Integer, String, UniqueConstraint, create_engine, event, update
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
+
+from gamma_coop.overcooked.env import State
+
+log = logging.getLogger("gamma_coop.study")
+
+RUNNING, COMPLETE, INCOMPLETE, SKIPPED = "running", "complete", "incomplete", "skipped"
+
+
+def _now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Participant(Base):
+    __tablename__ = "participants"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    token: Mapped[str] = mapped_column(String(64), unique=True, index=True)
+    csrf: Mapped[str] = mapped_column(String(64))
+    external_id: Mapped[Optional[str]] = mapped_column(String(128))
+    order: Mapped[list] = mapped_column(JSON)                # [[agent, layout], ...] of the rounds
+    step: Mapped[int] = mapped_column(Integer, default=0)     # index into protocol.steps_for(...)
+    completion_code: Mapped[str] = mapped_column(String(64))
+    attention_passed: Mapped[Optional[bool]]
+    created_at: Mapped[datetime] = mapped_column(default=_now)
+    finished_at: Mapped[Optional[datetime]]
+
+
+class Game(Base):
+    __tablename__ = "games"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True)
+    participant0_id: Mapped[Optional[int]] = mapped_column(ForeignKey("participants.id"), index=True)
+    participant1_id: Mapped[Optional[int]] = mapped_column(ForeignKey("participants.id"), index=True)
+    kind: Mapped[str] = mapped_column(String(16))            # "practice" | "game"
+    round: Mapped[Optional[int]]
+    step: Mapped[int]                                         # the protocol step it was played for
+    layout: Mapped[str] = mapped_column(String(64))
+    dynamics: Mapped[str] = mapped_column(String(8))
+    horizon: Mapped[int]
+    tick_ms: Mapped[int]
+    agent: Mapped[Optional[str]] = mapped_column(String(64))  # None in human-human games
+    agent_source: Mapped[Optional[str]] = mapped_column(String(512))
+    agent_identity: Mapped[Optional[str]] = mapped_column(String(64))
+    agent_seat: Mapped[Optional[int]]
+    start_state: Mapped[dict] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(16), default=RUNNING, index=True)
+    score: Mapped[float] = mapped_column(Float, default=0.0)
+    agent_late_steps: Mapped[int] = mapped_column(Integer, default=0)
+    rejected_messages: Mapped[int] = mapped_column(Integer, default=0)
+    started_at: Mapped[datetime] = mapped_column(default=_now)
+    ended_at: Mapped[Optional[datetime]]
+
+
+class StepRow(Base):
+    __tablename__ = "steps"
+    game_id: Mapped[str] = mapped_column(ForeignKey("games.id"), primary_key=True)
+    t: Mapped[int] = mapped_column(Integer, primary_key=True)
+    action0: Mapped[int]
+    action1: Mapped[int]
+    reward: Mapped[float]
+    at_ms: Mapped[float]                                      # tick time, ms after the game's first tick
+
+
+class Answer(Base):
+    __tablename__ = "answers"
+    __table_args__ = (UniqueConstraint("participant_id", "step", "key"),)
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    participant_id: Mapped[int] = mapped_column(ForeignKey("participants.id"), index=True)
+    step: Mapped[int]
+    kind: Mapped[str] = mapped_column(String(16))            # the page: consent, survey, attention, final
+    round: Mapped[Optional[int]]
+    game_id: Mapped[Optional[str]] = mapped_column(ForeignKey("games.id"))  # the game a survey rates
+    agent: Mapped[Optional[str]] = mapped_column(String(64))
+    layout: Mapped[Optional[str]] = mapped_column(String(64))
+    key: Mapped[str] = mapped_column(String(64))
+    value: Mapped[Any] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=_now)
+
+
+def state_to_json(state: State) -> dict:
+    return {f.name: [str(np.asarray(getattr(state, f.name)).dtype), np.asarray(getattr(state, f.name)).tolist()]
+            for f in dataclasses.fields(State)}
+
+
+def state_from_json(data: dict) -> State:
+    return State(**{name: jnp.asarray(np.asarray(values, dtype)) for name, (dtype, values) in data.items()})
+
+
+class Database:
+    def __init__(self, url: str):
+        self.url = url
+        sqlite = url.startswith("sqlite")
+        self.engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False} if sqlite else {})
+        if sqlite:
+            @event.listens_for(self.engine, "connect")
+            def _pragmas(connection, _):
+                cursor = connection.cursor()
+                # WAL: readers never block the writer; FULL: a commit is on disk before it returns.
+                for pragma in ("journal_mode=WAL", "synchronous=FULL", "foreign_keys=ON"):
+                    cursor.execute(f"PRAGMA {pragma}")
+                cursor.close()
+        Base.metadata.create_all(self.engine)
+        self.session = sessionmaker(self.engine, expire_on_commit=False)
+
+    def mark_interrupted_games(self) -> int:
+        """Games left running by a previous server (killed, crashed) are incomplete. Returns how many."""
+        with self.session.begin() as s:
+            return s.execute(update(Game).where(Game.status == RUNNING)
+                             .values(status=INCOMPLETE, ended_at=_now())).rowcount
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+
+@dataclasses.dataclass
+class _Finish:
+    game_id: str
+    status: str
+    score: float
+    agent_late_steps: int
+    rejected_messages: int
+    advance: list[tuple[int, int, int]]    # (participant id, from step, to step)
+    done: concurrent.futures.Future
+
+
+class Recorder:
+    """The one writer of game rows. `add_game`, `add_step` and `finish_game` return at once; the thread commits
+    what has queued up every `flush_s`; `finish_game`'s future resolves once that commit is done."""
+
+    def __init__(self, db: Database, flush_s: float = 0.1):
+        self.db, self.flush_s = db, flush_s
+        self._queue: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self.steps_written = 0
+        self.write_errors = 0
+        self._thread = threading.Thread(target=self._run, name="study-recorder", daemon=True)
+        self._thread.start()
+
+    def add_game(self, game: Game) -> None:
+        self._queue.put(game)
+
+    def add_step(self, game_id: str, t: int, actions: tuple[int, int], reward: float, at_ms: float) -> None:
+        self._queue.put(StepRow(game_id=game_id, t=t, action0=actions[0], action1=actions[1], reward=reward,
+                                at_ms=at_ms))
+
+    def finish_game(self, game_id: str, status: str, score: float, agent_late_steps: int = 0,
+                    rejected_messages: int = 0, advance: list[tuple[int, int, int]] = ()) -> concurrent.futures.Future:
+        done = concurrent.futures.Future()
+        self._queue.put(_Finish(game_id, status, score, agent_late_steps, rejected_messages, list(advance), done))
+        return done
+
+    def close(self) -> None:
+        """Write everything queued, then stop."""
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not (self._stop.is_set() and self._queue.empty()):
+            try:
+                first = self._queue.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if not self._stop.is_set():
+                time.sleep(self.flush_s)  # let the other games' rows of this tick join the batch
+            batch = [first]
+            while True:
+                try:
+                    batch.append(self._queue.get_nowait())
+                except queue.Empty:
+                    break
+            self._write(batch)
+
+    def _write(self, batch: list) -> None:
+        written = False
+        for attempt in range(5):
+            try:
+                with self.db.session.begin() as s:
+                    for item in batch:
+                        if isinstance(item, _Finish):
+                            s.flush()
+                            s.execute(update(Game).where(Game.id == item.game_id).values(
+                                status=item.status, score=item.score, agent_late_steps=item.agent_late_steps,
+                                rejected_messages=item.rejected_messages, ended_at=_now()))
+                            for participant_id, step, to_step in item.advance:  # only from where it stood
+                                s.execute(update(Participant).where(Participant.id == participant_id,
+                                                                    Participant.step == step).values(step=to_step))
+                        else:
+                            s.add(item)
+                written = True
+                break
+            except OperationalError as err:  # e.g. the database locked for longer than its timeout
+                log.warning("study database write failed (attempt %d): %s", attempt + 1, err)
+                time.sleep(0.2 * (attempt + 1))
+            except Exception:  # a bug: tell whoever waits, and keep the thread alive for the other games
+                log.exception("study database write failed")
+                break
+        if written:
+            self.steps_written += sum(isinstance(item, StepRow) for item in batch)
+        else:
+            self.write_errors += 1
+        for item in batch:
+            if isinstance(item, _Finish):
+                if written:
+                    item.done.set_result(True)
+                else:
+                    item.done.set_exception(RuntimeError("the study database could not be written"))
