@@ -36,16 +36,15 @@ def select_games(db: Database, practice: bool = False, incomplete: bool = False,
 
 def game_trajectory(db: Database, game: Game) -> Trajectory:
     with db.session() as s:
-        rows = s.execute(select(StepRow.t, StepRow.action0, StepRow.action1, StepRow.reward)
-                         .where(StepRow.game_id == game.id).order_by(StepRow.t)).all()
-    t = np.array([r.t for r in rows], np.int64)
-    if not np.array_equal(t, np.arange(len(rows))):
+        rows = np.array(s.execute(select(StepRow.t, StepRow.action0, StepRow.action1, StepRow.reward)
+                                  .where(StepRow.game_id == game.id).order_by(StepRow.t)).all(),
+                        np.float64).reshape(-1, 4)
+    if not np.array_equal(rows[:, 0], np.arange(len(rows))):
         raise ValueError(f"game {game.id}: its steps are not 0..{len(rows) - 1}")
     participants = [game.participant0_id, game.participant1_id]
     return Trajectory(
         layout=game.layout, dynamics=game.dynamics, start=state_from_json(game.start_state),
-        actions=np.array([[r.action0, r.action1] for r in rows], np.int8).reshape(-1, 2),
-        rewards=np.array([r.reward for r in rows], np.float32),
+        actions=rows[:, 1:3].astype(np.int8), rewards=rows[:, 3].astype(np.float32),
         meta={"source": "study", "split": "study", "game_id": game.id, "kind": game.kind, "round": game.round,
               "status": game.status, "score": game.score, "tick_ms": game.tick_ms,
               "human_seats": [i for i, p in enumerate(participants) if p is not None],
@@ -78,7 +77,8 @@ def check_replay(path: str | Path) -> list[str]:
     for t in load_trajectories(path):
         env = envs.setdefault((t.layout, t.dynamics), Overcooked(t.layout, t.dynamics))
         _, rewards, _ = replay_states(env, t.start, t.actions)
-        if not np.array_equal(np.asarray(rewards), t.rewards) or float(t.rewards.sum()) != t.meta["score"]:
+        if not np.array_equal(np.asarray(rewards), t.rewards) \
+                or (t.meta["status"] == COMPLETE and float(t.rewards.sum()) != t.meta["score"]):
             problems.append(f"game {t.meta['game_id']}: replayed return {float(np.asarray(rewards).sum())}, "
                             f"recorded {t.meta['score']}")
     return problems

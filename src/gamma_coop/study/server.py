@@ -163,12 +163,13 @@ class Runtime:
         self.interrupted_games = 0
 
     # ---------------------------------------------------------------------------------------- set up
-    def conditions(self) -> set[protocol.Condition]:
+    def conditions(self) -> set[tuple[protocol.Condition, bool]]:
+        """Every (condition, is practice) a game can be played in."""
         c = self.config
         layouts = [protocol.check_layout(layout) for layout in c.rounds.layouts]
-        out = {protocol.Condition(a, layout) for a in c.round_agents for layout in layouts}
+        out = {(protocol.Condition(a, layout), False) for a in c.round_agents for layout in layouts}
         if c.practice:
-            out.add(protocol.Condition(c.practice.agent, protocol.check_layout(c.practice.layout)))
+            out.add((protocol.Condition(c.practice.agent, protocol.check_layout(c.practice.layout)), True))
         return out
 
     def prepare(self, progress=lambda message: None) -> None:
@@ -179,31 +180,26 @@ class Runtime:
             if not is_human(spec.source):
                 progress(f"loading agent {spec.name} ({spec.source})")
                 self.agents[spec.name] = load_agent(spec.source, c.base_dir, c.agent_root_paths)
-        for condition in sorted(self.conditions(), key=lambda x: (x.layout, x.agent)):
-            engine = self.engine(condition)
+        for condition, practice in sorted(self.conditions(), key=lambda x: (x[0].layout, x[0].agent, x[1])):
             progress(f"compiling {condition.layout}" + ("" if is_human(c.agent(condition.agent).source)
                                                         else f" with {condition.agent}"))
-            engine.warm_up()
+            self.engine(condition, practice).warm_up()
             if condition.agent in self.agents:
-                self.compiled_agent(condition).warm_up()
+                self.compiled_agent(condition, practice).warm_up()
         self.interrupted_games = self.db.mark_interrupted_games()
 
-    def engine(self, condition: protocol.Condition, practice: bool = False) -> Engine:
+    def engine(self, condition: protocol.Condition, practice: bool) -> Engine:
         agent = self.agents.get(condition.agent)
         if agent is not None and agent.layout is not None and agent.layout != condition.layout:
             raise ValueError(f"agent {condition.agent!r} ({agent.source}) was trained on {agent.layout}, "
                              f"not {condition.layout}")
         horizon = self.config.study.horizon
-        if practice or (self.config.practice and condition == self._practice_condition()):
+        if practice:
             horizon = self.config.practice.horizon or horizon
         return engine_for(condition.layout, agent.dynamics if agent else None, horizon)
 
-    def _practice_condition(self) -> Optional[protocol.Condition]:
-        p = self.config.practice
-        return protocol.Condition(p.agent, protocol.check_layout(p.layout)) if p else None
-
-    def compiled_agent(self, condition: protocol.Condition) -> CompiledAgent:
-        engine = self.engine(condition)
+    def compiled_agent(self, condition: protocol.Condition, practice: bool) -> CompiledAgent:
+        engine = self.engine(condition, practice)
         key = (condition.agent, id(engine))
         if key not in self.compiled:
             self.compiled[key] = CompiledAgent(self.agents[condition.agent], engine)
@@ -355,7 +351,7 @@ class Runtime:
 
     async def _skip_round(self, participant: Participant, step: protocol.Step) -> None:
         """A human-human round without a partner: recorded as skipped, and its survey skipped too."""
-        row = self._game_row(step, participant.step, [participant, None], self.engine(step.condition),
+        row = self._game_row(step, participant.step, [participant, None], self.engine(step.condition, False),
                              agent_seat=None)
         self.recorder.add_game(row)
         jump = 2 if self.config.rounds.survey else 1
@@ -379,7 +375,8 @@ class Runtime:
                     steps: Optional[list[int]] = None) -> LiveGame:
         """A new game; `seats` holds the human participants (None: the agent's seat, filled here)."""
         c = self.config
-        engine = self.engine(step.condition, practice=step.kind == "practice")
+        practice = step.kind == "practice"
+        engine = self.engine(step.condition, practice)
         human = seats[0]
         agent_seat = None
         if None in seats:
@@ -395,7 +392,7 @@ class Runtime:
             rng = np.random.default_rng([c.study.seed, human.id, steps[0], self.counts["games"]])
             identity = int(rng.integers(len(agent.identities)))
             row.agent_identity = agent.identities[identity]
-            agent_seats[agent_seat] = AgentSeat(self.compiled_agent(step.condition), identity, agent_seat,
+            agent_seats[agent_seat] = AgentSeat(self.compiled_agent(step.condition, practice), identity, agent_seat,
                                                 jax.random.PRNGKey(int(rng.integers(2 ** 31))), self.executor)
         self.counts["games"] += 1
         self.recorder.add_game(row)

@@ -1,0 +1,69 @@
+"""Shared pieces of the study tests: configs, an in-process server, and a participant that plays over websockets."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from sqlalchemy import select
+
+from gamma_coop.study.config import parse_config
+from gamma_coop.study.storage import Answer, Database, Game, Participant, StepRow
+
+ADMIN = "test-admin-token"
+
+
+def study_data(db_path: Path, tick_ms: int = 20, horizon: int = 15, **study) -> dict:
+    """A whole protocol (consent, instructions, practice, two rounds, attention check, final questions) on a fast
+    tick and a short horizon."""
+    return {"study": {"database": f"sqlite:///{db_path}", "tick_ms": tick_ms, "horizon": horizon, "countdown_s": 0,
+                      "completion_code": "", **study},
+            "agents": [{"name": "random", "source": "scripted:random"}, {"name": "stay", "source": "scripted:stay"}],
+            "rounds": {"layouts": ["cramped_room"]},
+            "consent": {"title": "Consent", "text": "You agree to play."},
+            "instructions": {"title": "How to play", "text": "Arrows move, space interacts."},
+            "practice": {"layout": "cramped_room", "agent": "stay", "horizon": 10},
+            "attention": {"after_round": 1, "answer": 2},
+            "final": {"questions": ["Which partner did you prefer?"]}}
+
+
+def make_runtime(data: dict, base: Path):
+    from gamma_coop.study.server import Runtime
+    runtime = Runtime(parse_config(data, base), ADMIN)
+    runtime.prepare()
+    return runtime
+
+
+def submit(client, token: str, answers: dict | None = None, csrf: str | None = None, step: int | None = None):
+    page = client.get(f"/api/s/{token}").json()
+    return client.post(f"/api/s/{token}/submit", json={"step": page["index"] if step is None else step,
+                                                       "answers": answers or {}},
+                       headers={"X-CSRF-Token": page["csrf"] if csrf is None else csrf})
+
+
+def play_over_socket(client, token: str, action: int = 5, extra_messages=()) -> tuple[dict, list[dict]]:
+    """Play the current game with the TestClient's websocket, sending `action` after every state (and the raw
+    `extra_messages` once, first). Returns the end message and everything received."""
+    received = []
+    with client.websocket_connect(f"/ws/{token}") as ws:
+        for raw in extra_messages:
+            ws.send_text(raw)
+        while True:
+            message = ws.receive_json()
+            received.append(message)
+            if message["type"] == "state":
+                ws.send_text(json.dumps({"type": "action", "action": action}))
+            elif message["type"] == "end":
+                return message, received
+
+
+LIKERT = {"coordination": 4, "adapted": 3, "humanlike": 2, "frustrating": 1}
+
+
+def database_rows(url: str) -> dict:
+    db = Database(url)
+    with db.session() as s:
+        rows = {"participants": s.scalars(select(Participant)).all(), "games": s.scalars(select(Game)).all(),
+                "answers": s.scalars(select(Answer)).all(), "steps": s.scalars(select(StepRow)).all()}
+    db.close()
+    return rows

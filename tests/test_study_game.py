@@ -1,0 +1,135 @@
+"""The game loop: fixed ticks on absolute deadlines, the latest key per tick, STAY by default, an agent that never
+holds up a tick; agents loaded from a population directory."""
+
+import asyncio
+import concurrent.futures
+import threading
+import time
+
+import jax
+import numpy as np
+import pytest
+
+from gamma_coop.overcooked.env import EAST, INTERACT, NORTH, STAY, WEST
+from gamma_coop.study.agents import AgentSourceError, load_agent
+from gamma_coop.study.bench import untrained_population
+from gamma_coop.study.game import AgentSeat, CompiledAgent, Game, engine_for
+
+
+@pytest.fixture(scope="module")
+def engine():
+    engine = engine_for("cramped_room", None, 400)
+    engine.warm_up()
+    return engine
+
+
+def _humans(engine, horizon_ticks=None, tick_s=0.01):
+    steps = []
+    game = Game("g", engine, [None, None], engine.env.initial_state(), tick_s,
+                on_step=lambda g, actions, reward: steps.append(actions))
+    if horizon_ticks is not None:
+        game.horizon = horizon_ticks
+    return game, steps
+
+
+def test_latest_key_per_tick_and_stay_by_default(engine):
+    game, steps = _humans(engine)
+    game.press(0, NORTH)
+    game.press(0, EAST)       # the later key replaces the earlier one: no queue
+    game.press(1, INTERACT)
+    game.tick()
+    game.tick()               # nobody pressed anything since the last tick
+    game.press(1, WEST)
+    game.tick()
+    assert steps == [(EAST, INTERACT), (STAY, STAY), (STAY, WEST)]
+    assert game.t == 3
+    with pytest.raises(ValueError):
+        game.press(0, 6)
+
+
+def test_the_state_follows_the_env(engine):
+    game, _ = _humans(engine)
+    state = engine.env.initial_state()
+    for a in [(EAST, WEST), (NORTH, INTERACT), (INTERACT, STAY)]:
+        game.press(0, a[0])
+        game.press(1, a[1])
+        game.tick()
+        state, _, _ = engine.env.step(None, state, np.array(a))
+    for ours, env_state in zip(jax.tree.leaves(game.state), jax.tree.leaves(state)):
+        np.testing.assert_array_equal(ours, env_state)
+    encoded = engine.encode(game.state)
+    assert encoded["t"] == 3 and len(encoded["players"]) == 2
+
+
+class _SlowAgent:
+    """Stands in for a CompiledAgent whose inference takes longer than a tick until released."""
+
+    def __init__(self):
+        self.release = threading.Event()
+        self.calls = 0
+
+    def start(self, identity, key):
+        return None, None
+
+    def act(self, params, partner_state, state, seat, key):
+        self.calls += 1
+        self.release.wait(5)
+        return INTERACT, partner_state
+
+
+def test_a_late_agent_stays_and_never_blocks_the_tick(engine):
+    agent = _SlowAgent()
+    with concurrent.futures.ThreadPoolExecutor(1) as executor:
+        seat = AgentSeat(agent, 0, 1, jax.random.PRNGKey(0), executor)
+        steps = []
+        game = Game("g", engine, [None, seat], engine.env.initial_state(), 0.01,
+                    on_step=lambda g, actions, reward: steps.append(actions))
+        started = time.monotonic()
+        for _ in range(3):
+            game.tick()
+        assert time.monotonic() - started < 0.5      # the agent's 5 s wait held up nothing
+        assert steps == [(STAY, STAY)] * 3 and game.agent_late_steps == 3
+        agent.release.set()
+        deadline = time.monotonic() + 5
+        while seat._pending is not None and not seat._pending.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        game.tick()                                  # the action computed meanwhile is played now
+        assert steps[-1] == (STAY, INTERACT) and game.agent_late_steps == 3
+        assert agent.calls == 1                      # no second computation was queued while one was running
+
+
+def test_ticks_keep_to_absolute_deadlines(engine):
+    """Work inside a tick (here 6 ms each) must not push the schedule back: after 40 ticks of 20 ms the game
+    has run 39 intervals, not 39 intervals plus 40 x 6 ms."""
+    game, _ = _humans(engine, horizon_ticks=40, tick_s=0.02)
+
+    def busy(_):
+        end = time.perf_counter() + 0.006
+        while time.perf_counter() < end:
+            pass
+
+    asyncio.run(game.run(after_tick=busy))
+    assert game.t == 40
+    elapsed = game.tick_times[-1] - game.tick_times[0]
+    assert abs(elapsed - 39 * 0.02) < 0.1, elapsed      # drifting would add 0.24 s
+    intervals = game.tick_intervals_ms()
+    assert 15 < np.median(intervals) < 25
+
+
+def test_population_agent_plays_either_seat(tmp_path, engine):
+    path = untrained_population(tmp_path / "runs", "cramped_room")
+    roots = [(tmp_path / "runs").resolve()]
+    agent = load_agent(f"population:runs/{path.name}:init", tmp_path, roots)
+    assert agent.identities == ("init",) and agent.layout == "cramped_room"
+    compiled = CompiledAgent(agent, engine)
+    compiled.warm_up()
+    with concurrent.futures.ThreadPoolExecutor(1) as executor:
+        for seat_index in (0, 1):
+            seat = AgentSeat(compiled, 0, seat_index, jax.random.PRNGKey(seat_index), executor)
+            seat.think(engine.env.initial_state())
+            seat._pending.result(30)
+            assert 0 <= seat.take_action() < 6
+    with pytest.raises(AgentSourceError, match="no member 'nope'"):
+        load_agent(f"population:runs/{path.name}:nope", tmp_path, roots)
+    with pytest.raises(AgentSourceError, match="not a population"):
+        load_agent("population:runs", tmp_path, roots)

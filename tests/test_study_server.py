@@ -1,0 +1,212 @@
+"""The server in-process (FastAPI's TestClient): a whole participant, storage and export; tokens, CSRF, admin;
+websocket messages validated without disturbing the game; human-human pairing; abandoned games."""
+
+import json
+import threading
+import time
+import warnings
+
+import pytest
+
+warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
+from fastapi.testclient import TestClient  # noqa: E402
+
+from gamma_coop.data import load_trajectories  # noqa: E402
+from gamma_coop.study.export import check_replay, export_games  # noqa: E402
+from gamma_coop.study.server import BadMessage, RateLimit, create_app, parse_client_message  # noqa: E402
+from gamma_coop.study.storage import COMPLETE, INCOMPLETE, SKIPPED  # noqa: E402
+from study_support import ADMIN, LIKERT, database_rows, make_runtime, play_over_socket, study_data, submit  # noqa: E402
+
+
+@pytest.fixture
+def client(tmp_path):
+    runtime = make_runtime(study_data(tmp_path / "study.db"), tmp_path)
+    with TestClient(create_app(runtime)) as c:
+        c.runtime = runtime
+        yield c
+
+
+def _join(client, pid="p1"):
+    response = client.get("/join", params={"pid": pid}, follow_redirects=False)
+    assert response.status_code == 303
+    return response.headers["location"].rsplit("/", 1)[-1]
+
+
+def test_a_whole_participant_is_stored_and_exported(client, tmp_path):
+    token = _join(client)
+    assert client.get(f"/s/{token}").status_code == 200
+    kinds = []
+    while True:
+        page = client.get(f"/api/s/{token}").json()
+        kinds.append(page["kind"])
+        if page["kind"] in ("practice", "game"):
+            end, received = play_over_socket(client, token, action=5)
+            assert end["status"] == COMPLETE
+            assert received[0]["type"] == "start" and received[0]["partner"] == "agent"
+        elif page["kind"] == "done":
+            assert len(page["completion_code"]) == 8
+            break
+        else:
+            answers = {"consent": {"agree": True}, "survey": LIKERT, "attention": {"attention": 2},
+                       "final": {"final0": "the random one"}}.get(page["kind"], {})
+            assert submit(client, token, answers).status_code == 200
+    assert kinds == ["consent", "instructions", "practice", "game", "survey", "attention", "game", "survey",
+                     "final", "done"]
+    rows = database_rows(client.runtime.config.database_url)
+    (participant,) = rows["participants"]
+    assert participant.finished_at is not None and participant.attention_passed is True
+    games = sorted(rows["games"], key=lambda g: g.started_at)
+    assert [g.kind for g in games] == ["practice", "game", "game"] and {g.status for g in games} == {COMPLETE}
+    assert {g.agent for g in games[1:]} == {"random", "stay"}
+    assert len(rows["steps"]) == 10 + 2 * 15
+    human = [s.action0 for s in rows["steps"] if s.game_id == games[1].id]
+    assert human.count(5) >= 10     # the keys sent over the socket were played (the first tick may precede one)
+    surveys = [a for a in rows["answers"] if a.kind == "survey"]
+    assert len(surveys) == 8 and {a.game_id for a in surveys} == {g.id for g in games[1:]}
+    assert {a.key: a.value for a in surveys if a.game_id == games[1].id} == LIKERT
+
+    path, n, steps = export_games(client.runtime.db, tmp_path / "out.npz")
+    assert (n, steps) == (2, 30)
+    trajectories = load_trajectories(path)
+    assert [t.meta["human_seats"] for t in trajectories] == [[0], [0]]
+    assert trajectories[0].meta["player_ids"][0] == f"study-p{participant.id}"
+    assert trajectories[0].meta["player_ids"][1].startswith("agent-")
+    assert check_replay(path) == []
+    _, n_all, _ = export_games(client.runtime.db, tmp_path / "all.npz", practice=True)
+    assert n_all == 3
+
+
+def test_tokens_csrf_and_admin(client):
+    token = _join(client)
+    other = _join(client, "p2")
+    page = client.get(f"/api/s/{token}").json()
+    assert client.get("/api/s/not-a-token").status_code == 404
+    assert client.get("/s/not-a-token").status_code == 404
+    assert submit(client, token, {"agree": True}, csrf="").status_code == 403
+    other_csrf = client.get(f"/api/s/{other}").json()["csrf"]
+    assert submit(client, token, {"agree": True}, csrf=other_csrf).status_code == 403
+    r = client.post(f"/api/s/{token}/submit", json={"step": 0, "answers": {"agree": True}})   # no header at all
+    assert r.status_code == 403
+    assert submit(client, token, {"agree": False}).status_code == 422
+    assert submit(client, token, {"agree": True}).status_code == 200
+    assert submit(client, token, {"agree": True}, step=page["index"]).status_code == 409     # already submitted
+    assert client.get(f"/api/s/{token}").json()["kind"] == "instructions"
+    assert submit(client, token, {}).status_code == 200
+    assert submit(client, token, {}).status_code == 409                                      # a game, not a form
+    big = "x" * 70_000
+    r = client.post(f"/api/s/{token}/submit", content=big, headers={"Content-Type": "application/json"})
+    assert r.status_code == 413
+    assert client.get("/join", params={"pid": "../../x"}).status_code == 422
+    for path in ("/static/../server.py", "/static/..%2Fserver.py", "/static/config.py"):
+        assert client.get(path).status_code == 404
+    assert client.get("/static/app.js").status_code == 200
+    assert client.get("/api/admin/summary").status_code == 401
+    assert client.get("/api/admin/summary", headers={"Authorization": "Bearer wrong"}).status_code == 401
+    summary = client.get("/api/admin/summary", headers={"Authorization": f"Bearer {ADMIN}"}).json()
+    assert summary["participants"] == 2
+    assert client.get("/api/admin/export").status_code == 401
+    assert client.get("/api/admin/export", headers={"Authorization": f"Bearer {ADMIN}"}).status_code == 404  # none yet
+    invite = client.post("/api/admin/invite", headers={"Authorization": f"Bearer {ADMIN}"}).json()["url"]
+    assert client.get(invite.split("testserver")[1]).status_code == 200
+
+
+def test_bad_messages_are_refused_and_the_game_goes_on(client):
+    token = _join(client)
+    for _ in range(2):
+        submit(client, token, {"agree": True} if _ == 0 else {})
+    bad = ["not json", json.dumps({"type": "chat", "text": "hi"}), json.dumps({"type": "action", "action": 6}),
+           json.dumps({"type": "action", "action": "1"}), json.dumps({"type": "action", "action": True}),
+           json.dumps({"type": "action", "action": 1, "more": 1}), json.dumps({"type": "action", "action": 1,
+                                                                               "pad": "x" * 300})]
+    end, received = play_over_socket(client, token, action=2, extra_messages=bad)
+    assert end["status"] == COMPLETE
+    errors = [m["error"] for m in received if m["type"] == "error"]
+    assert errors  # the newest error replaces an unsent one, so at least the last arrives
+    rows = database_rows(client.runtime.config.database_url)
+    (game,) = rows["games"]
+    assert game.rejected_messages == len(bad)
+    assert len(rows["steps"]) == 10                          # every step of the practice game was played
+
+
+def test_message_parsing_and_rate_limit():
+    assert parse_client_message('{"type": "action", "action": 3}') == 3
+    for bad in (None, b"\xff\xfe", "[]", '{"type": "action"}', '{"type": "action", "action": -1}', "x" * 300):
+        with pytest.raises(BadMessage):
+            parse_client_message(bad)
+    now = [0.0]
+    limit = RateLimit(10, clock=lambda: now[0])
+    assert sum(limit.allow() for _ in range(50)) == 10      # a burst of at most `rate`
+    now[0] += 0.5
+    assert sum(limit.allow() for _ in range(50)) == 5       # then `rate` a second
+
+
+def test_unknown_session_socket_is_refused(client):
+    from starlette.websockets import WebSocketDisconnect
+    with pytest.raises(WebSocketDisconnect):
+        with client.websocket_connect("/ws/nobody") as ws:
+            ws.receive_json()
+
+
+def _human_pair_data(tmp_path, **study):
+    data = study_data(tmp_path / "study.db", **study)
+    data["agents"].append({"name": "human", "source": "human"})
+    data["rounds"] = {"layouts": ["cramped_room"], "agents": ["human"]}
+    for key in ("consent", "instructions", "practice", "attention", "final"):
+        data.pop(key)
+    return data
+
+
+def test_two_participants_play_together(tmp_path):
+    runtime = make_runtime(_human_pair_data(tmp_path), tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        tokens = [_join(client, "a"), _join(client, "b")]
+        results = {}
+
+        def play(i):
+            results[i] = play_over_socket(client, tokens[i], action=[1, 4][i])
+
+        threads = [threading.Thread(target=play, args=(i,)) for i in range(2)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(60)
+        seats = sorted(results[i][1][[m["type"] for m in results[i][1]].index("start")]["seat"] for i in range(2))
+        assert seats == [0, 1] and all(results[i][0]["status"] == COMPLETE for i in range(2))
+        (game,) = database_rows(runtime.config.database_url)["games"]
+        assert game.agent is None and game.participant0_id and game.participant1_id
+        for token in tokens:
+            assert client.get(f"/api/s/{token}").json()["kind"] == "survey"
+
+
+def test_a_partner_that_never_comes_skips_the_round(tmp_path):
+    runtime = make_runtime(_human_pair_data(tmp_path, pair_timeout_s=0.3), tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        token = _join(client)
+        end, received = play_over_socket(client, token)
+        assert end["status"] == "refused" and received[0]["type"] == "wait"
+        assert client.get(f"/api/s/{token}").json()["kind"] == "done"     # the survey of that round too
+        (game,) = database_rows(runtime.config.database_url)["games"]
+        assert game.status == SKIPPED
+
+
+def test_an_abandoned_game_is_incomplete_and_the_round_restarts(tmp_path):
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=200, abandon_after_s=0.2)
+    data.pop("consent"), data.pop("instructions")
+    runtime = make_runtime(data, tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        token = _join(client)
+        with client.websocket_connect(f"/ws/{token}") as ws:
+            assert ws.receive_json()["type"] == "start"
+            ws.receive_json()
+        deadline = time.monotonic() + 10
+        while runtime.live and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not runtime.live
+        with client.websocket_connect(f"/ws/{token}") as ws:      # the same page again: a fresh game
+            assert ws.receive_json()["state"]["t"] == 0
+        rows = database_rows(runtime.config.database_url)
+        first = min(rows["games"], key=lambda g: g.started_at)
+        assert first.status == INCOMPLETE
+        steps = sorted(s.t for s in rows["steps"] if s.game_id == first.id)
+        assert steps == list(range(len(steps))) and 0 < len(steps) < 200
+        assert client.get(f"/api/s/{token}").json()["kind"] == "practice"
