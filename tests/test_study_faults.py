@@ -1,0 +1,91 @@
+"""The server as its own process: SIGKILLed mid-game, nothing committed is lost and the game is marked incomplete
+on restart; a small version of the load benchmark (`gamma bench study`)."""
+
+import asyncio
+import json
+import time
+
+import httpx
+import numpy as np
+import websockets
+
+from gamma_coop.study.bench import ServerProcess, run_bench
+from gamma_coop.study.config import load_config
+from gamma_coop.study.export import check_replay, export_games
+from gamma_coop.study.storage import INCOMPLETE, Database
+from study_support import database_rows, study_data
+
+
+def _write_config(tmp_path, **study):
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, **study)
+    data.pop("practice")
+    lines = []
+    for table in ("study", "rounds", "consent", "instructions", "attention", "final"):
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in data[table].items()]
+    for agent in data["agents"]:
+        lines += ["[[agents]]", f'name = "{agent["name"]}"', f'source = "{agent["source"]}"']
+    path = tmp_path / "study.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+async def _play_until_killed(server, token, seconds):
+    async with websockets.connect(server.url.replace("http", "ws") + f"/ws/{token}") as ws:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            message = json.loads(await ws.recv())
+            if message["type"] == "state":
+                await ws.send(json.dumps({"type": "action", "action": 2 if message["t"] % 2 else 5}))
+
+
+def test_sigkill_mid_game_loses_nothing_committed(tmp_path):
+    config = _write_config(tmp_path)
+    url = load_config(config).database_url
+    server = ServerProcess(config).start()
+    try:
+        join = httpx.get(f"{server.url}/join", params={"pid": "k1"}, follow_redirects=True)
+        token = str(join.url).rsplit("/", 1)[-1]
+        page = httpx.get(f"{server.url}/api/s/{token}").json()
+        for answers in ({"agree": True}, {}):
+            page = httpx.post(f"{server.url}/api/s/{token}/submit", json={"step": page["index"], "answers": answers},
+                              headers={"X-CSRF-Token": page["csrf"]}).json()
+        assert page["kind"] == "game"
+        asyncio.run(_play_until_killed(server, token, 3.0))
+        before = database_rows(url)                       # what is committed at this moment, read by another connection
+        server.kill()                                     # SIGKILL: no shutdown code runs
+    finally:
+        server.kill()
+    (game,) = before["games"]
+    assert game.status == "running" and len(before["steps"]) >= 20
+
+    restarted = ServerProcess(config).start()             # marks the game left running as incomplete
+    try:
+        after = database_rows(url)
+        (game,) = after["games"]
+        assert game.status == INCOMPLETE
+        steps = sorted(after["steps"], key=lambda s: s.t)
+        assert [s.t for s in steps] == list(range(len(steps))) and len(steps) >= len(before["steps"])
+        assert {(s.t, s.action0, s.action1) for s in before["steps"]} <= {(s.t, s.action0, s.action1) for s in steps}
+        assert {a.key for a in after["answers"]} == {"agree"}
+        assert after["participants"][0].step == before["participants"][0].step   # still at the game page
+        page = httpx.get(f"{restarted.url}/api/s/{token}").json()
+        assert page["kind"] == "game"
+        db = Database(url)
+        path, n, _ = export_games(db, tmp_path / "cut.npz", incomplete=True)
+        assert n == 1 and check_replay(path) == []       # the cut-off game replays as far as it went
+        db.close()
+    finally:
+        restarted.stop()
+
+
+def test_concurrent_participants_small_load(tmp_path):
+    """The benchmark's small version: 8 scripted participants, 80 steps at the real 150 ms tick."""
+    result = run_bench(games=8, horizon=80, tick_ms=150, folder=tmp_path)
+    assert result.complete == 8 and result.lost_steps == 0 and result.steps_recorded == 8 * 80
+    assert result.client_errors == 0
+    assert abs(result.tick_p50_ms - 150) < 10, result
+    # Generous: CI runs the other tests beside this one on 2 cores (320 ms seen with two training jobs running).
+    assert result.tick_p99_ms < 3 * 150, result
+    assert np.isfinite(result.client_p99_ms)
+    assert result.agent_late_steps <= 8 * 80 * 0.05, result
