@@ -99,21 +99,20 @@ def test_a_late_agent_stays_and_never_blocks_the_tick(engine):
 
 
 def test_ticks_keep_to_absolute_deadlines(engine):
-    """Work inside a tick (here 6 ms each) must not push the schedule back: after 40 ticks of 20 ms the game
-    has run 39 intervals, not 39 intervals plus 40 x 6 ms."""
-    game, _ = _humans(engine, horizon_ticks=40, tick_s=0.02)
+    """Work inside a tick (here 15 ms each) must not push the schedule back: after 30 ticks of 50 ms the game
+    has run 29 intervals, not 29 intervals plus 30 x 15 ms."""
+    game, _ = _humans(engine, horizon_ticks=30, tick_s=0.05)
 
     def busy(_):
-        end = time.perf_counter() + 0.006
+        end = time.perf_counter() + 0.015
         while time.perf_counter() < end:
             pass
 
     asyncio.run(game.run(after_tick=busy))
-    assert game.t == 40
+    assert game.t == 30
     elapsed = game.tick_times[-1] - game.tick_times[0]
-    assert abs(elapsed - 39 * 0.02) < 0.1, elapsed      # drifting would add 0.24 s
-    intervals = game.tick_intervals_ms()
-    assert 15 < np.median(intervals) < 25
+    assert abs(elapsed - 29 * 0.05) < 0.2, elapsed      # sleeping a tick after the work would add 0.45 s
+    assert 40 < np.median(game.tick_intervals_ms()) < 60
 
 
 def test_population_agent_plays_either_seat(tmp_path, engine):
