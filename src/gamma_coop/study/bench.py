@@ -176,11 +176,11 @@ class BenchResult:
 def busy_processes(limit: int = 5) -> list[str]:
     """What else is using the CPU (the machine is shared): the top processes by CPU share."""
     try:
-        out = subprocess.run(["ps", "-eo", "pcpu,etime,comm", "--sort=-pcpu"], capture_output=True, text=True,
+        out = subprocess.run(["ps", "-eo", "pcpu,pid,args", "--sort=-pcpu"], capture_output=True, text=True,
                              timeout=5).stdout.splitlines()[1:limit + 1]
     except (OSError, subprocess.SubprocessError):
         return []
-    return [" ".join(line.split()) for line in out]
+    return [" ".join(line.split())[:90] for line in out]
 
 
 def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150, horizon: int = 400,

@@ -1,0 +1,89 @@
+"""The study commands: export and report on a small study played in-process, Holm's correction, and one clear
+error for bad input."""
+
+import warnings
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
+from fastapi.testclient import TestClient  # noqa: E402
+
+from gamma_coop.cli import app  # noqa: E402
+from gamma_coop.data import load_trajectories  # noqa: E402
+from gamma_coop.study.report import build_report, holm  # noqa: E402
+from gamma_coop.study.server import create_app  # noqa: E402
+from gamma_coop.study.storage import Database  # noqa: E402
+from study_support import make_runtime, play_over_socket, study_data, submit  # noqa: E402
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def played(tmp_path_factory):
+    """Four participants, two rounds each (random, stay), 12 steps a round; one fails the attention check."""
+    tmp_path = tmp_path_factory.mktemp("study")
+    data = study_data(tmp_path / "study.db", tick_ms=20, horizon=12)
+    for key in ("consent", "instructions", "practice", "final"):
+        data.pop(key)
+    runtime = make_runtime(data, tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        for k in range(4):
+            token = client.get("/join", follow_redirects=False).headers["location"].rsplit("/", 1)[-1]
+            while (page := client.get(f"/api/s/{token}").json())["kind"] != "done":
+                if page["kind"] == "game":
+                    play_over_socket(client, token, action=5)
+                elif page["kind"] == "survey":
+                    rating = 5 if page["round"] == 0 else 1
+                    submit(client, token, {"coordination": rating, "adapted": 3, "humanlike": 2, "frustrating": k % 5 + 1})
+                else:
+                    submit(client, token, {"attention": 2 if k else 4})
+    return runtime.config.database_url, tmp_path
+
+
+def test_export_command(played, tmp_path):
+    url, _ = played
+    out = tmp_path / "human_study.npz"
+    r = runner.invoke(app, ["study", "export", "--db", url, "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "8 games, 96 steps" in r.output and "8/8 reproduce their recorded rewards" in r.output
+    trajectories = load_trajectories(out)
+    assert len(trajectories) == 8 and all(t.meta["source"] == "study" for t in trajectories)
+    r = runner.invoke(app, ["study", "export", "--db", url, "--out", str(out), "--attentive-only"])
+    assert "6 games" in r.output
+
+
+def test_report_command(played, tmp_path):
+    url, _ = played
+    r = runner.invoke(app, ["study", "report", "--db", url, "--out", str(tmp_path / "report")])
+    assert r.exit_code == 0, r.output
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "| cramped_room | random | 3 |" in text and "| cramped_room | stay | 3 |" in text
+    assert "random vs stay" in text and "4 participants; 1 left out" in text
+    for key in ("coordination", "adapted", "humanlike", "frustrating"):
+        assert (tmp_path / "report" / f"likert_cramped_room_{key}.png").stat().st_size > 5000
+    report = build_report(Database(url), attentive_only=False)
+    assert sum(r.n for r in report.scores) == 8
+    assert {k: int(v.sum()) for k, v in report.likert["cramped_room", "coordination"].items()} == {"random": 4, "stay": 4}
+
+
+def test_holm():
+    np.testing.assert_allclose(holm([0.01, 0.04, 0.03]), [0.03, 0.06, 0.06])
+    np.testing.assert_allclose(holm([0.5, 0.001]), [0.5, 0.002])
+    np.testing.assert_allclose(holm([0.9, 0.8]), [1.0, 1.0])          # monotone, capped at 1
+
+
+def test_bad_input_gets_one_clear_message(tmp_path):
+    cases = [
+        (["study", "serve", "--config", str(tmp_path / "none.toml")], "no such config file"),
+        (["study", "export", "--out", "x.npz"], "give either --config STUDY.toml or --db URL"),
+        (["study", "export", "--db", f"sqlite:///{tmp_path}/none.db", "--out", "x.npz"], "no such database"),
+        (["play", "--agent", "pickle:x", "--no-open", "--db", str(tmp_path / "p.db")], "unknown kind 'pickle'"),
+        (["play", "--layout", "../etc", "--no-open", "--db", str(tmp_path / "p.db")], "unknown layout '../etc'"),
+        (["play", "--agent", "population:/etc", "--no-open", "--db", str(tmp_path / "p.db")],
+         "outside the allowed agent roots"),
+    ]
+    for args, message in cases:
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2 and message in r.output, (args, r.output)
