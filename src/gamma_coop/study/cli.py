@@ -89,7 +89,10 @@ def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: 
         finally:
             task.cancel()
 
-    asyncio.run(main())
+    try:
+        asyncio.run(main())
+    except KeyboardInterrupt:  # uvicorn re-raises the Ctrl-C it handled, once it has shut down cleanly
+        pass
     err_console.print(f"[bold]stopped after {time.monotonic() - started:.0f} s[/]: {runtime.status_line()}")
 
 

@@ -110,7 +110,6 @@ class Outbox:
 @dataclass
 class LiveGame:
     game: Game
-    row: GameRow
     participants: list[Optional[int]]            # participant id per seat (None: the agent)
     partner_kind: str                            # "agent" | "human"
     countdown_s: float
@@ -399,7 +398,7 @@ class Runtime:
         game = Game(row.id, engine, agent_seats, engine.env.initial_state(), c.study.tick_ms / 1e3,
                     on_step=self._record_step)
         participants = [p.id if p else None for p in seats]
-        live = LiveGame(game, row, participants, "agent" if agent_seat is not None else "human", c.study.countdown_s)
+        live = LiveGame(game, participants, "agent" if agent_seat is not None else "human", c.study.countdown_s)
         humans = [(pid, s) for pid, s in zip([p for p in participants if p is not None], steps)]
         for pid, _ in humans:
             self.live[pid] = live
@@ -462,9 +461,12 @@ class Runtime:
         ticks = (f"tick p50 {np.percentile(intervals, 50):.1f} ms, p99 {np.percentile(intervals, 99):.1f} ms"
                  if len(intervals) else "no ticks yet")
         c = self.counts
+        recorder = self.recorder
+        writes = (f"; steps written {recorder.steps_written}" + (f", DATABASE WRITE ERRORS {recorder.write_errors}"
+                                                                 if recorder.write_errors else "")) if recorder else ""
         return (f"live games {len({id(g) for g in self.live.values()})}, waiting {len(self.lobby)}; "
                 f"complete {c[COMPLETE]}, incomplete {c[INCOMPLETE]}, skipped {c['skipped']}; {ticks}; "
-                f"agent late steps {c['agent_late_steps']}; rejected messages {c['rejected_messages']}")
+                f"agent late steps {c['agent_late_steps']}; rejected messages {c['rejected_messages']}{writes}")
 
 
 class SubmitBody(BaseModel):

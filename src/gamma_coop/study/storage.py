@@ -16,6 +16,7 @@ import queue
 import threading
 import time
 from datetime import datetime, timezone
+from pathlib import Path
 from typing import Any, Optional
 
 import jax.numpy as jnp
@@ -117,6 +118,8 @@ class Database:
     def __init__(self, url: str):
         self.url = url
         sqlite = url.startswith("sqlite")
+        if url.startswith("sqlite:///") and url != "sqlite:///:memory:":
+            Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
         self.engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False} if sqlite else {})
         if sqlite:
             @event.listens_for(self.engine, "connect")
