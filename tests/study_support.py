@@ -11,6 +11,7 @@ from gamma_coop.study.config import parse_config
 from gamma_coop.study.storage import Answer, Database, Game, Participant, StepRow
 
 ADMIN = "test-admin-token"
+SMALL_NET = dict(torso="mlp", obs="lossless", hidden=(32,), gru=16)   # a recurrent policy that compiles quickly
 
 
 def study_data(db_path: Path, tick_ms: int = 20, horizon: int = 15, **study) -> dict:

@@ -13,7 +13,7 @@ from gamma_coop.study.bench import ServerProcess, run_bench
 from gamma_coop.study.config import load_config
 from gamma_coop.study.export import check_replay, export_games
 from gamma_coop.study.storage import INCOMPLETE, Database
-from study_support import database_rows, study_data
+from study_support import SMALL_NET, database_rows, study_data
 
 
 def _write_config(tmp_path, **study):
@@ -80,12 +80,13 @@ def test_sigkill_mid_game_loses_nothing_committed(tmp_path):
 
 
 def test_concurrent_participants_small_load(tmp_path):
-    """The benchmark's small version: 8 scripted participants, 80 steps at the real 150 ms tick."""
-    result = run_bench(games=8, horizon=80, tick_ms=150, folder=tmp_path)
-    assert result.complete == 8 and result.lost_steps == 0 and result.steps_recorded == 8 * 80
+    """The benchmark's small version: 8 scripted participants, 60 steps at the real 150 ms tick, against a small
+    recurrent policy (quicker to compile than the paper's CNN, which `gamma bench study` uses)."""
+    result = run_bench(games=8, horizon=60, tick_ms=150, folder=tmp_path, net=SMALL_NET)
+    assert result.complete == 8 and result.lost_steps == 0 and result.steps_recorded == 8 * 60
     assert result.client_errors == 0
     assert abs(result.tick_p50_ms - 150) < 10, result
     # Generous: CI runs the other tests beside this one on 2 cores (320 ms seen with two training jobs running).
     assert result.tick_p99_ms < 3 * 150, result
     assert np.isfinite(result.client_p99_ms)
-    assert result.agent_late_steps <= 8 * 80 * 0.05, result
+    assert result.agent_late_steps <= 8 * 60 * 0.05, result

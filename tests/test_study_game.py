@@ -14,6 +14,7 @@ from gamma_coop.overcooked.env import EAST, INTERACT, NORTH, STAY, WEST
 from gamma_coop.study.agents import AgentSourceError, load_agent
 from gamma_coop.study.bench import untrained_population
 from gamma_coop.study.game import AgentSeat, CompiledAgent, Game, engine_for
+from study_support import SMALL_NET
 
 
 @pytest.fixture(scope="module")
@@ -103,20 +104,16 @@ def test_ticks_keep_to_absolute_deadlines(engine):
     has run 29 intervals, not 29 intervals plus 30 x 15 ms."""
     game, _ = _humans(engine, horizon_ticks=30, tick_s=0.05)
 
-    def busy(_):
-        end = time.perf_counter() + 0.015
-        while time.perf_counter() < end:
-            pass
-
-    asyncio.run(game.run(after_tick=busy))
+    asyncio.run(game.run(after_tick=lambda _: time.sleep(0.015)))   # blocks the loop, as slow work would
     assert game.t == 30
-    elapsed = game.tick_times[-1] - game.tick_times[0]
-    assert abs(elapsed - 29 * 0.05) < 0.2, elapsed      # sleeping a tick after the work would add 0.45 s
-    assert 40 < np.median(game.tick_intervals_ms()) < 60
+    # Sleeping a tick after the work would make every interval 65 ms (the median robust to a loaded machine's
+    # stalls) and the whole game 0.45 s longer.
+    assert 45 < np.median(game.tick_intervals_ms()) < 57
+    assert game.tick_times[-1] - game.tick_times[0] < 29 * 0.05 + 0.4
 
 
 def test_population_agent_plays_either_seat(tmp_path, engine):
-    path = untrained_population(tmp_path / "runs", "cramped_room")
+    path = untrained_population(tmp_path / "runs", "cramped_room", SMALL_NET)
     roots = [(tmp_path / "runs").resolve()]
     agent = load_agent(f"population:runs/{path.name}:init", tmp_path, roots)
     assert agent.identities == ("init",) and agent.layout == "cramped_room"

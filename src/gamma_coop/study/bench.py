@@ -102,9 +102,12 @@ def write_config(folder: Path, layout: str, agent_source: str, tick_ms: int, hor
     return path
 
 
-def untrained_population(folder: Path, layout: str) -> Path:
-    """A population of one member with the paper's network (CNN [32, 64, 32] + 64 + GRU 64) at its random
-    initialisation: the inference cost of a real agent, without training one."""
+PAPER_NET = dict(torso="cnn", obs="lossless", hidden=(64,), gru=64, activation="relu")
+
+
+def untrained_population(folder: Path, layout: str, net: dict = PAPER_NET) -> Path:
+    """A population of one member with a network (by default the paper's: CNN [32, 64, 32] + 64 + GRU 64) at its
+    random initialisation: the inference cost of a real agent, without training one."""
     import jax
     import jax.numpy as jnp
 
@@ -112,7 +115,7 @@ def untrained_population(folder: Path, layout: str) -> Path:
     from gamma_coop.overcooked import Overcooked
     from gamma_coop.populations.artifact import Member, save_population
     env = Overcooked(layout)
-    net = NetConfig(torso="cnn", obs="lossless", hidden=(64,), gru=64, activation="relu")
+    net = NetConfig(**net)
     obs = jnp.zeros((1, env.width, env.height, 26))
     params = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), obs, jnp.ones(1, bool))
     params = jax.tree.map(lambda p: p[None], params)
@@ -184,12 +187,13 @@ def busy_processes(limit: int = 5) -> list[str]:
 
 
 def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150, horizon: int = 400,
-              agent: str = "untrained", folder: Optional[Path] = None, progress=lambda message: None) -> BenchResult:
+              agent: str = "untrained", folder: Optional[Path] = None, net: dict = PAPER_NET,
+              progress=lambda message: None) -> BenchResult:
     from gamma_coop.study.storage import COMPLETE, Database, Game, StepRow
     from sqlalchemy import select
     folder = Path(folder or tempfile.mkdtemp(prefix="study-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
-    source = f"population:{untrained_population(folder, layout).name}" if agent == "untrained" else agent
+    source = f"population:{untrained_population(folder, layout, net).name}" if agent == "untrained" else agent
     config = write_config(folder, layout, source, tick_ms, horizon)
     progress("starting the server (compiling the env and the agent)")
     load_before = os.getloadavg()

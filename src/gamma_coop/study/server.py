@@ -312,7 +312,7 @@ class Runtime:
             if is_human(self.config.agent(step.condition.agent).source):
                 live = await self._pair(participant, step, outbox)
             else:
-                live = self._start_game(step, participant.step, [participant, None])
+                live = self._start_game(step, [participant, None], [participant.step])
         seat = live.participants.index(participant.id)
         live.outboxes[seat].add(outbox)
         outbox.put(live.start_message(seat))
@@ -332,8 +332,7 @@ class Runtime:
         waiting = self.lobby.get(layout)
         if waiting is not None and waiting.participant.id != participant.id and not waiting.joined.done():
             del self.lobby[layout]
-            live = self._start_game(step, None, [waiting.participant, participant], steps=[waiting.step,
-                                                                                            participant.step])
+            live = self._start_game(step, [waiting.participant, participant], [waiting.step, participant.step])
             waiting.joined.set_result(live)
             return live
         mine = _Waiting(participant, participant.step, asyncio.get_running_loop().create_future())
@@ -370,9 +369,9 @@ class Runtime:
                        agent_seat=agent_seat, start_state=state_to_json(engine.env.initial_state()),
                        status=RUNNING)
 
-    def _start_game(self, step: protocol.Step, step_index: Optional[int], seats: list,
-                    steps: Optional[list[int]] = None) -> LiveGame:
-        """A new game; `seats` holds the human participants (None: the agent's seat, filled here)."""
+    def _start_game(self, step: protocol.Step, seats: list, steps: list[int]) -> LiveGame:
+        """A new game. `seats`: the human participants (None: the agent, whose seat is chosen here); `steps`: the
+        protocol step each human plays it for."""
         c = self.config
         practice = step.kind == "practice"
         engine = self.engine(step.condition, practice)
@@ -383,7 +382,6 @@ class Runtime:
             human_seat = c.study.human_seat if c.study.human_seat != "alternate" else (number + (step.round or 0)) % 2
             agent_seat = 1 - human_seat
             seats = [human, None] if human_seat == 0 else [None, human]
-        steps = steps or [step_index]
         row = self._game_row(step, steps[0], seats, engine, agent_seat)
         agent_seats: list[Optional[AgentSeat]] = [None, None]
         if agent_seat is not None:
