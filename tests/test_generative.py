@@ -229,3 +229,11 @@ def test_bc_and_vae_configs_validate():
     with pytest.raises(ValueError, match="train must be"):
         VAETrainConfig(train="encoder")
     assert dataclasses.replace(VAETrainConfig(epochs=5), beta_start=0.0).beta(4) == 1.0
+
+
+def test_study_games_teach_only_their_human_seats(env, dataset):
+    """A study export marks the human's seat; BC / VAE windows skip the agent's seat."""
+    marked = [dataclasses.replace(t, meta={**t.meta, "human_seats": [1]}) for t in dataset[:2]] + dataset[2:4]
+    windows = covering_windows(to_sequences(marked, env), 50)
+    seats = {r: set(windows[windows[:, 0] == r, 1]) for r in range(4)}
+    assert seats == {0: {1}, 1: {1}, 2: {0, 1}, 3: {0, 1}}

@@ -74,7 +74,8 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCCo
     opt_state = opt.init(params)
     train_x, train_y = jnp.asarray(obs[~is_val]), jnp.asarray(actions[~is_val])
     val_x, val_y = jnp.asarray(obs[is_val]), jnp.asarray(actions[is_val])
-    n_batches = max(1, len(train_y) // cfg.batch)
+    batch = min(cfg.batch, len(train_y))
+    n_batches = len(train_y) // batch
 
     def logits_of(params, x):
         return net.apply(params, jnp.zeros((x.shape[0], 1)), x, jnp.zeros(x.shape[0], bool))[1]
@@ -84,7 +85,7 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCCo
 
     @jax.jit
     def epoch(params, opt_state, key):
-        order = jax.random.permutation(key, len(train_y))[:n_batches * cfg.batch].reshape(n_batches, cfg.batch)
+        order = jax.random.permutation(key, len(train_y))[:n_batches * batch].reshape(n_batches, batch)
 
         def step(carry, idx):
             params, opt_state = carry
