@@ -33,6 +33,7 @@ from rich.console import Console
 from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
 from gamma_coop.nets.policy import example_obs
 from gamma_coop.nets.vae import VAEConfig, decode, encode, init_vae
+from gamma_coop.populations.artifact import code_version
 from gamma_coop.progress import track
 from gamma_coop.rl.checkpoint import (CheckpointError, atomic_write_bytes, atomic_write_csv, load_checkpoint,
                                       read_checkpoint, save_checkpoint)
@@ -240,7 +241,6 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
                          "val_trajectories": len(val_rows), "val_windows": len(val_w), "val_rows": val_rows.tolist()},
                 "kl_target": cfg.kl_target, "selection": selection, "served": selection[served],
                 "wall_s": time.perf_counter() - t0, **(extra or {})}
-    from gamma_coop.populations.artifact import code_version
     manifest["code_version"] = code_version()
     atomic_write_bytes(out / MANIFEST, json.dumps(manifest, indent=1, default=str).encode())
     return load_vae(out)

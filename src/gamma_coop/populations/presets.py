@@ -7,7 +7,6 @@ compute). The featurized encoding cannot see objects on counters (overcooked_ai'
 (won by passing items over counters) and counter_circuit (where featurized self-play learned to pick up soups
 and park them on counters, never serving one in 4M steps, while the lossless grid serves 150+ by 1.5M) the
 quick net reads the lossless grid instead.
-Paper: CNN [32, 64, 32] + 64 + GRU 64 (ReLU), 200 envs x 400 steps, 15 epochs, lr 5e-4 (the appendix table).
 Paper: CNN [32, 64, 32] + 64 + GRU 64 (ReLU), 200 envs x 400 steps, 15 epochs, lr 5e-4 (the appendix table);
 population members are feed-forward (the official code's self-play agents use a CNN without a GRU).
 """
