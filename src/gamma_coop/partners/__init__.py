@@ -1,4 +1,5 @@
-"""One interface for every partner: population members, scripted and random agents (BC and VAE partners later).
+"""One interface for every partner: population members, BC models, VAE partners (gamma_coop.generative.partner),
+scripted and random agents.
 
 A `Partner` is a static description plus a params pytree whose leading axis indexes its identities
 (population members). Per env and episode a rollout draws an identity, calls `init` once, and `act` every step:
