@@ -18,7 +18,8 @@ app = typer.Typer(help="GAMMA: learning to cooperate with humans using generativ
 data_app = typer.Typer(help="Trajectory data: the 2019 human trials and trajectory files.", no_args_is_help=True)
 bench_app = typer.Typer(help="Benchmarks, printed beside their anchors in the same run.", no_args_is_help=True)
 app.add_typer(data_app, name="data")
-train_app = typer.Typer(help="Train partner populations: self-play, FCP, MEP, CoMeDi.", no_args_is_help=True)
+train_app = typer.Typer(help="Train partners: populations (self-play, FCP, MEP, CoMeDi), BC models, the VAE.",
+                        no_args_is_help=True)
 eval_app = typer.Typer(help="Evaluate agents: a pair (both seats), or a population's cross-play matrix.")
 app.add_typer(bench_app, name="bench")
 app.add_typer(train_app, name="train")
