@@ -514,6 +514,8 @@ def _load_data(spec: str, layout: Optional[str] = None, split: Optional[str] = N
         trajectories = [t for t in trajectories if t.layout == layout or t.meta.get("data_layout") == layout]
     if split is not None:
         trajectories = [t for t in trajectories if t.meta.get("split") == split]
+    else:  # held-out members' games are evaluation data: never trained on unless asked for by name
+        trajectories = [t for t in trajectories if t.meta.get("split") != "heldout"]
     layouts_found = sorted({t.layout for t in trajectories})
     if not trajectories:
         _fail(f"{spec}: no trajectories" + (f" of layout {layout}" if layout else "")
@@ -595,7 +597,8 @@ def _train_bc(trajectories, source: str, out: Path, seed: int, max_epochs: int, 
 
 @train_app.command("bc")
 def train_bc_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, help="only this layout's trajectories"),
-                 split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this"),
+                 split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this "
+                                                     "(default: all but the held-out split)"),
                  out: Path = typer.Option(Path("runs/bc"), help="output directory (a one-member population)"),
                  max_epochs: int = typer.Option(100, min=1), seed: int = _SEED,
                  unstuck_steps: int = typer.Option(3, min=0, help="play-time unstuck rule (0 = off)")):
@@ -656,7 +659,8 @@ def _vae_summary(vae, wall_s: float) -> None:
 
 @train_app.command("vae")
 def train_vae_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, help="only this layout's trajectories"),
-                  split: Optional[str] = typer.Option("train", help="meta split to train on ('' = all)"),
+                  split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this "
+                                                      "(default: all but the held-out split)"),
                   out: Path = typer.Option(Path("runs/vae"), help="output directory"), preset: str = _PRESET,
                   epochs: Optional[int] = typer.Option(None, min=1, help="default: the preset's"),
                   kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served (32)"),
@@ -666,11 +670,11 @@ def train_vae_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, 
     from gamma_coop.generative.vae import train_vae
     from gamma_coop.rl.checkpoint import CheckpointError
     _check_preset(preset)
-    trajectories, source = _load_data(data, layout, split or None)
+    trajectories, source = _load_data(data, layout, split)
     try:
         cfg = vae_config(preset, trajectories[0].layout, epochs=epochs, kl_target=kl_target, seed=seed)
         vae = train_vae(_sequences(trajectories), cfg, out, source=source, resume=resume, console=err_console,
-                        extra={"data_selection": {"spec": data, "layout": layout, "split": split or None}})
+                        extra={"data_selection": {"spec": data, "layout": layout, "split": split}})
     except (CheckpointError, ValueError) as err:
         _fail(str(err))
     _vae_summary(vae, vae.manifest["wall_s"])
@@ -714,7 +718,8 @@ def vae_finetune(vae: Path = typer.Option(..., help="VAE directory"),
 @vae_app.command("eval")
 def vae_eval(vae: Path = typer.Option(..., help="VAE directory"),
              data: Optional[str] = typer.Option(None, help="trajectory file or human:train / human:test"),
-             split: Optional[str] = typer.Option("heldout", help="meta split to evaluate on ('' = all)"),
+             split: Optional[str] = typer.Option("heldout", help="meta split to evaluate on ('' = all but "
+                                                 "the held-out split)"),
              validation: bool = typer.Option(False, help="evaluate on the trajectories the VAE held back for "
                                              "validation (its training data's split; ignores --data / --split)"),
              bc: Optional[Path] = typer.Option(None, help="a BC model to compare per-step accuracy with"),
