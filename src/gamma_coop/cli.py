@@ -765,7 +765,8 @@ def vae_eval(vae: Path = typer.Option(..., help="VAE directory"),
         pop, _ = _load_agent(str(bc))
         params = jax.tree.map(lambda p: p[0], pop.params)
         for half in (False, True):
-            acc = bc_accuracy(pop.net, params, Replayer(seqs, pop.net.obs, chunk), windows, second_half=half)
+            acc = bc_accuracy(pop.net, params, Replayer(seqs, pop.net.obs, chunk), windows,
+                              second_half_only=half)
             record[f"bc_accuracy{'_second_half' if half else ''}"] = acc
             table.add_row(f"BC {bc}", "-", "second halves" if half else "all", f"{acc:.3f}")
     console.print(table)
@@ -791,7 +792,8 @@ def vae_play(vae: Path = typer.Option(..., help="VAE directory"),
     import jax
     import numpy as np
 
-    from gamma_coop.evaluation import Agent, crossplay, play
+    from gamma_coop.data.collect import pair_schedule
+    from gamma_coop.evaluation import Agent, play
     from gamma_coop.evaluation.diversity import behaviour_spread
     from gamma_coop.generative.partner import vae_agent
     model = _load_vae_or_fail(vae)
@@ -806,10 +808,9 @@ def vae_play(vae: Path = typer.Option(..., help="VAE directory"),
     except ValueError as err:
         _fail(str(err))
     key = jax.random.PRNGKey(seed)
-    xp_mean, _, _ = crossplay(env, members, m, episodes, key)
+    pairs = pair_schedule(m, m * m * episodes, np.random.default_rng(seed))  # every ordered pair `episodes` times
+    xp_returns, xp_events, _ = play(env, members, members, pairs, jax.random.fold_in(key, 1))
     ids = np.repeat(np.arange(m), episodes)
-    _, xp_events, _ = play(env, members, members, np.stack([ids, np.tile(np.arange(m), episodes)], 1),
-                           jax.random.fold_in(key, 1))
     r0, e0, _ = play(env, partner, members, np.stack([np.zeros_like(ids), ids], 1), jax.random.fold_in(key, 2))
     r1, e1, _ = play(env, members, partner, np.stack([ids, np.zeros_like(ids)], 1), jax.random.fold_in(key, 3))
     vae_returns = np.concatenate([r0, r1])
@@ -821,11 +822,11 @@ def vae_play(vae: Path = typer.Option(..., help="VAE directory"),
     table = Table("partner", "return with the members", "behaviour spread",
                   title=f"VAE partners (z ~ {sampler}, temperature {temperature}) with {m} training members of "
                         f"{pop.path} on {pop.layout}")
-    table.add_row("members (cross-play, all ordered pairs)", f"{xp_mean.mean():.1f}", f"{spread_pop:.2f}")
+    table.add_row("members (cross-play, all ordered pairs)", f"{xp_returns.mean():.1f}", f"{spread_pop:.2f}")
     table.add_row(f"VAE, a new z every episode ({len(vae_returns)} episodes)", f"{mean:.1f} +- {se:.1f}",
                   f"{spread_vae:.2f}")
     console.print(table)
-    ratio = mean / xp_mean.mean() if xp_mean.mean() > 0 else float("nan")
+    ratio = mean / xp_returns.mean() if xp_returns.mean() > 0 else float("nan")
     console.print(f"competence: VAE / population cross-play = {ratio:.2f}; diversity: VAE / population spread = "
                   f"{spread_vae / max(spread_pop, 1e-9):.2f}")
 
@@ -843,9 +844,8 @@ def vae_latent_plot(vae: Path = typer.Option(..., help="VAE directory"),
     import jax
     import numpy as np
 
-    from gamma_coop.data.store import Trajectory
+    from gamma_coop.data.collect import played_trajectories
     from gamma_coop.evaluation import Agent
-    from gamma_coop.evaluation.play import play_joint
     from gamma_coop.generative.latent import embed_2d, latent_points, plot_latents
     from gamma_coop.generative.partner import vae_agent
     model = _load_vae_or_fail(vae)
@@ -870,9 +870,8 @@ def vae_latent_plot(vae: Path = typer.Option(..., help="VAE directory"),
         except ValueError as err:
             _fail(str(err))
         ids = np.stack([np.arange(per_source) % members.partner.num_identities, np.zeros(per_source, int)], 1)
-        _, _, starts, actions, rewards = play_joint(env, members, partner, ids, jax.random.PRNGKey(seed + 7))
-        played = [Trajectory(env.layout.name, env.dynamics, jax.tree.map(lambda x, e=e: x[e], starts), actions[e],
-                             rewards[e], {"sampler": name}) for e in range(per_source)]
+        played = played_trajectories(env, members, partner, ids, jax.random.PRNGKey(seed + 7),
+                                     lambda row, name=name: {"sampler": name})
         add(played, lambda meta, p: f"VAE z ~ {meta['sampler']}", players=(1,))
     xy = embed_2d(np.concatenate(points), seed)
     png = plot_latents(xy, groups, out, f"{model.layout}: encoder means (t-SNE)")

@@ -21,6 +21,14 @@ def pair_schedule(num_members: int, episodes: int, rng: np.random.Generator) -> 
     return pairs[order]
 
 
+def played_trajectories(env: Overcooked, agent0: Agent, agent1: Agent, ids: np.ndarray, key,
+                        meta_of) -> list[Trajectory]:
+    """One episode per row of ids [E, 2] (as `play_joint`), each a stored trajectory with meta_of(ids row)."""
+    _, _, starts, actions, rewards = play_joint(env, agent0, agent1, ids, key)
+    return [Trajectory(env.layout.name, env.dynamics, jax.tree.map(lambda x, e=e: x[e], starts), actions[e],
+                       rewards[e], meta_of(row)) for e, row in enumerate(ids)]
+
+
 def collect(env: Overcooked, agent: Agent, member_ids: list[str], episodes: int, key, *, meta: dict,
             batch: int = 1024, progress=None) -> list[Trajectory]:
     """`episodes` episodes of `agent`'s identities paired by `pair_schedule`; each trajectory's meta names its
@@ -30,10 +38,8 @@ def collect(env: Overcooked, agent: Agent, member_ids: list[str], episodes: int,
     out: list[Trajectory] = []
     for first in range(0, episodes, batch):
         chunk = ids[first:first + batch]
-        _, _, starts, actions, rewards = play_joint(env, agent, agent, chunk, jax.random.fold_in(key, first))
-        for e, (a, b) in enumerate(chunk):
-            out.append(Trajectory(env.layout.name, env.dynamics, jax.tree.map(lambda x: x[e], starts), actions[e],
-                                  rewards[e], {**meta, "members": [member_ids[a], member_ids[b]]}))
+        out += played_trajectories(env, agent, agent, chunk, jax.random.fold_in(key, first),
+                                   lambda row: {**meta, "members": [member_ids[row[0]], member_ids[row[1]]]})
         if progress:
             progress(len(chunk))
     return out

@@ -33,10 +33,6 @@ class Sequences:
     def __len__(self) -> int:
         return len(self.lengths)
 
-    @property
-    def max_len(self) -> int:
-        return self.actions.shape[1]
-
     def subset(self, index) -> "Sequences":
         index = np.asarray(index, np.int64)
         return Sequences(self.env, jax.tree.map(lambda x: x[index], self.starts), self.actions[index],
@@ -85,6 +81,11 @@ def random_windows(rng: np.random.Generator, seqs: Sequences, chunk: int, rows=N
     windows[:, 2] = rng.integers(0, room + 1)
     windows[:, 3] = 0
     return windows
+
+
+def second_half(mask):
+    """The steps of each window's second half (where an online latent inferred from the first half is scored)."""
+    return mask & (jnp.arange(mask.shape[1]) >= mask.shape[1] // 2)
 
 
 class Replayer:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import math
 from pathlib import Path
 from typing import Optional
@@ -23,9 +22,9 @@ import numpy as np
 from rich.console import Console
 
 from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
-from gamma_coop.generative.vae import MANIFEST, VAE, VAETrainConfig, load_vae, log_likelihoods, train_vae
+from gamma_coop.generative.vae import VAE, VAETrainConfig, load_vae, log_likelihoods, train_vae
 from gamma_coop.nets.vae import VAEConfig, encode
-from gamma_coop.rl.checkpoint import atomic_write_bytes
+from gamma_coop.rl.checkpoint import write_manifest
 
 MODES = ("dft", "fft")
 
@@ -51,7 +50,7 @@ def finetune(vae: VAE, human: Sequences, mode: str, out: Path, *, source: str, b
                 "human_diag": {"mean": z_bar.tolist(), "std": np.maximum(std, 1e-3).tolist()}}
     tuned.manifest["samplers"] = samplers
     tuned.manifest["human_latents"] = len(means)
-    atomic_write_bytes(Path(out) / MANIFEST, json.dumps(tuned.manifest, indent=1, default=str).encode())
+    write_manifest(out, tuned.manifest)
     return load_vae(out)
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 import time
 from pathlib import Path
 from typing import Optional
@@ -30,17 +29,17 @@ import numpy as np
 import optax
 from rich.console import Console
 
-from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
+from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows, second_half
 from gamma_coop.nets.policy import example_obs
 from gamma_coop.nets.vae import VAEConfig, decode, encode, init_vae
 from gamma_coop.populations.artifact import code_version
 from gamma_coop.progress import track
-from gamma_coop.rl.checkpoint import (CheckpointError, atomic_write_bytes, atomic_write_csv, load_checkpoint,
-                                      read_checkpoint, save_checkpoint)
+from gamma_coop.rl.checkpoint import (MANIFEST, CheckpointError, atomic_write_csv, load_checkpoint, read_checkpoint,
+                                      read_manifest, save_checkpoint, write_manifest)
 from gamma_coop.rl.loop import fingerprint
 
 KL_TARGETS = (1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100, 150)
-MANIFEST, MODELS, CHECKPOINT = "manifest.json", "models.npz", "checkpoint.npz"
+MODELS, CHECKPOINT = "models.npz", "checkpoint.npz"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,7 +173,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     val_w = val_all[np.sort(rng.choice(len(val_all), min(cfg.val_windows, len(val_all)), replace=False))]
     replay = Replayer(seqs, cfg.net.obs, cfg.chunk)
     key = jax.random.PRNGKey(cfg.seed)
-    obs0 = replay(val_w[:1])[0][0, 0]
+    obs0 = example_obs(seqs.env.layout.name, cfg.net.obs)
     params = init_params if init_params is not None else init_vae(cfg.net, jax.random.fold_in(key, 1), obs0)
     opt = _optimizer(cfg)
     state = {"params": params, "opt_state": opt.init(params),
@@ -242,7 +241,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
                 "kl_target": cfg.kl_target, "selection": selection, "served": selection[served],
                 "wall_s": time.perf_counter() - t0, **(extra or {})}
     manifest["code_version"] = code_version()
-    atomic_write_bytes(out / MANIFEST, json.dumps(manifest, indent=1, default=str).encode())
+    write_manifest(out, manifest)
     return load_vae(out)
 
 
@@ -276,16 +275,13 @@ def target_key(target: float) -> str:
 def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
     """The VAE in `path`: the model of its configured KL target, or of another target that has one."""
     path = Path(path)
-    mpath = path / MANIFEST
-    if not mpath.exists():
-        raise CheckpointError(f"{path}: not a VAE (no {MANIFEST}; was its training finished?)")
-    try:
-        manifest = json.loads(mpath.read_text())
-        net = VAEConfig.from_dict(manifest["net"])
-        target = target_key(manifest["kl_target"] if kl_target is None else kl_target)
-        template = init_vae(net, jax.random.PRNGKey(0), example_obs(manifest["layout"], net.obs))
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise CheckpointError(f"{mpath}: malformed manifest ({type(e).__name__}: {e})") from None
+
+    def parse(m):
+        net = VAEConfig.from_dict(m["net"])
+        return (net, target_key(m["kl_target"] if kl_target is None else kl_target),
+                init_vae(net, jax.random.PRNGKey(0), example_obs(m["layout"], net.obs)))
+
+    manifest, (net, target, template) = read_manifest(path, "VAE", parse)
     targets = read_checkpoint(path / MODELS)[0].get("targets", [])
     if target not in targets:
         raise CheckpointError(f"{path}: no model for KL target {target} (has {', '.join(targets)})")
@@ -312,9 +308,7 @@ def action_accuracy(cfg: VAEConfig, params, replay: Replayer, windows: np.ndarra
 
 def scored_steps(mask, mode: str):
     """The steps a mode scores: all valid steps, or (online) those in the second half of the chunk."""
-    if mode != "online":
-        return mask
-    return mask & (jnp.arange(mask.shape[1]) >= mask.shape[1] // 2)
+    return second_half(mask) if mode == "online" else mask
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))

@@ -47,11 +47,12 @@ class NetConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "NetConfig":
-        d = dict(d)
-        for k in ("hidden", "channels"):
-            if k in d:
-                d[k] = tuple(d[k])
-        return cls(**d)
+        return config_from_dict(cls, d)
+
+
+def config_from_dict(cls, d: dict):
+    """A frozen net config from its JSON form (lists back to the tuples that keep it hashable)."""
+    return cls(**{k: tuple(v) if k in ("hidden", "channels") else v for k, v in d.items()})
 
 
 def _orthogonal(scale: float):

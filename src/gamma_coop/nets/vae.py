@@ -20,7 +20,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from gamma_coop.nets.policy import NetConfig, Torso
+from gamma_coop.nets.policy import NetConfig, Torso, config_from_dict
 from gamma_coop.overcooked.env import NUM_ACTIONS
 
 
@@ -44,11 +44,7 @@ class VAEConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "VAEConfig":
-        d = dict(d)
-        for k in ("hidden", "channels"):
-            if k in d:
-                d[k] = tuple(d[k])
-        return cls(**d)
+        return config_from_dict(cls, d)
 
 
 class Body(nn.Module):

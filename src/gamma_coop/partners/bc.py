@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gamma_coop.data.sequences import Replayer, Sequences, covering_windows
+from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, second_half
 from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.populations.artifact import Member, save_population
 
@@ -125,7 +125,7 @@ def save_bc(path: Path, result: BCResult, cfg: BCConfig, seqs: Sequences, source
                       "val_steps": result.val_steps}})
 
 
-def bc_accuracy(net: NetConfig, params, replay: Replayer, windows: np.ndarray, second_half: bool = False,
+def bc_accuracy(net: NetConfig, params, replay: Replayer, windows: np.ndarray, *, second_half_only: bool = False,
                 batch: int = 256) -> float:
     """Per-step accuracy of the policy's most likely action on the windows' steps (or their second halves,
     to compare with the VAE's online accuracy on the same steps)."""
@@ -133,8 +133,8 @@ def bc_accuracy(net: NetConfig, params, replay: Replayer, windows: np.ndarray, s
     correct = total = 0
     for i in range(0, len(windows), batch):
         obs, actions, mask = replay(windows[i:i + batch])
-        if second_half:
-            mask = mask & (jnp.arange(mask.shape[1]) >= mask.shape[1] // 2)
+        if second_half_only:
+            mask = second_half(mask)
         flat = obs.reshape(-1, *obs.shape[2:])
         logits = module.apply(params, jnp.zeros((flat.shape[0], 1)), flat, jnp.zeros(flat.shape[0], bool))[1]
         hits = (logits.argmax(-1).reshape(actions.shape) == actions) & mask

@@ -5,7 +5,6 @@ manifest (method, layout, dynamics, members, checkpoint kinds, training returns,
 from __future__ import annotations
 
 import dataclasses
-import json
 import subprocess
 import time
 from pathlib import Path
@@ -17,9 +16,9 @@ import numpy as np
 import gamma_coop
 from gamma_coop.nets.policy import NetConfig, PolicyNet, example_obs
 from gamma_coop.partners import Partner, policy_partner
-from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes, load_checkpoint, save_checkpoint
+from gamma_coop.rl.checkpoint import (CheckpointError, load_checkpoint, read_manifest, save_checkpoint,
+                                      write_manifest)
 
-MANIFEST = "manifest.json"
 PARAMS = "params.npz"
 
 
@@ -81,21 +80,14 @@ def save_population(path: Path, *, method: str, layout: str, dynamics: str, hori
                 "horizon": horizon, "net": dataclasses.asdict(net), "members": [dataclasses.asdict(m) for m in members],
                 "config": config, "code_version": code_version(), "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
                 **(extra or {})}
-    atomic_write_bytes(path / MANIFEST, json.dumps(manifest, indent=1, default=str).encode())
+    write_manifest(path, manifest)
     return path
 
 
 def load_population(path: Path) -> Population:
     path = Path(path)
-    mpath = path / MANIFEST
-    if not mpath.exists():
-        raise CheckpointError(f"{path}: not a population (no {MANIFEST}; was its training finished?)")
-    try:
-        manifest = json.loads(mpath.read_text())
-        net = NetConfig.from_dict(manifest["net"])
-        members = [Member(**m) for m in manifest["members"]]
-    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
-        raise CheckpointError(f"{mpath}: malformed manifest ({type(e).__name__}: {e})") from None
+    manifest, (net, members) = read_manifest(path, "population", lambda m: (
+        NetConfig.from_dict(m["net"]), [Member(**x) for x in m["members"]]))
     # A template of the right structure: one member's params, stacked.
     template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)),
                                    example_obs(manifest["layout"], net.obs)[None], jnp.ones(1, bool))

@@ -36,6 +36,27 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
+MANIFEST = "manifest.json"
+
+
+def write_manifest(folder: Path, manifest: dict) -> None:
+    """An artifact directory's manifest.json, written atomically (last: a directory with one is complete)."""
+    atomic_write_bytes(Path(folder) / MANIFEST, json.dumps(manifest, indent=1, default=str).encode())
+
+
+def read_manifest(folder: Path, what: str, parse):
+    """(manifest, parse(manifest)) of an artifact directory; a missing or malformed manifest (also one that
+    `parse` fails on) is a CheckpointError naming it."""
+    path = Path(folder) / MANIFEST
+    if not path.exists():
+        raise CheckpointError(f"{folder}: not a {what} (no {MANIFEST}; was its training finished?)")
+    try:
+        manifest = json.loads(path.read_text())
+        return manifest, parse(manifest)
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        raise CheckpointError(f"{path}: malformed manifest ({type(e).__name__}: {e})") from None
+
+
 def atomic_write_csv(path: Path, rows: list[dict]) -> None:
     """rows (dicts with the same keys, the first row's order) as a CSV file, written atomically."""
     buf = io.StringIO()
