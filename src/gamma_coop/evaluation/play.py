@@ -49,6 +49,12 @@ def _play(env: Overcooked, partner0: Partner, params0, partner1: Partner, params
             actions.append(a)
             new_pstates.append(ps)
         joint = jnp.stack(actions, 1)
+        for seat, (p, sp) in enumerate(zip(partners, seat_params)):
+            if p.hear is not None:
+                if p.hears not in cache:
+                    cache[p.hears] = observe(env, p.hears, states)
+                new_pstates[seat] = jax.vmap(p.hear)(sp, new_pstates[seat], cache[p.hears][:, 1 - seat],
+                                                     joint[:, 1 - seat])
         next_states, reward, info = jax.vmap(env.step)(jax.random.split(k_env, E), states, joint)
         events = jnp.stack([info["events"][name] for name in EVENTS], -1)  # [E, 2, K]
         out = (reward, events, joint.astype(jnp.int8), (states, joint) if record else None)

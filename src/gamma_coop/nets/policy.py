@@ -116,3 +116,14 @@ def observe(env, encoding: str, states) -> jax.Array:
     "featurized", a NetConfig.obs or Partner.obs)."""
     one = env.lossless_obs if encoding == "lossless" else env.featurized_obs
     return jax.vmap(one)(states)
+
+
+def with_context(obs: jax.Array, features: jax.Array) -> jax.Array:
+    """A learner's input with extra features (the z-conditioned Cooperator's estimate of its partner's z):
+    appended to a flat observation, or as constant planes of a grid one. obs [..., *S], features [..., D]."""
+    obs = obs.astype(jnp.float32)
+    lead = features.shape[:-1]
+    if obs.ndim == len(lead) + 1:
+        return jnp.concatenate([obs, features], -1)
+    planes = jnp.broadcast_to(features[..., None, None, :], (*obs.shape[:-1], features.shape[-1]))
+    return jnp.concatenate([obs, planes], -1)

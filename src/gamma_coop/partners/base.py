@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -23,6 +23,10 @@ class Partner:
     act: Callable[[Any, Any, jax.Array, jax.Array], tuple[jax.Array, Any]]
     obs: str = "lossless"          # the observation encoding act() reads
     select: Callable[[Any, jax.Array], Any] = None  # params, identity -> that identity's params
+    # Partners that watch the other player (the z-conditioned Cooperator): after every step's actions the
+    # rollout calls hear(params_i, state, other's observation in encoding `hears`, other's action) -> state.
+    hears: Optional[str] = None
+    hear: Optional[Callable[[Any, Any, jax.Array, jax.Array], Any]] = None
 
     def __post_init__(self):
         if self.select is None:
@@ -95,6 +99,8 @@ def mix_partners(partners: list[Partner]) -> Partner:
     anyway, and this keeps each family's params stacked for a cheap per-env gather."""
     if len({p.obs for p in partners}) != 1:
         raise ValueError("mixed partners must read the same observation encoding")
+    if any(p.hear is not None for p in partners):
+        raise ValueError("partners that watch the other player cannot be mixed")
     offsets = [0]
     for p in partners:
         offsets.append(offsets[-1] + p.num_identities)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import gamma_coop
-from gamma_coop.nets.policy import NetConfig, PolicyNet, example_obs
+from gamma_coop.nets.policy import NetConfig, PolicyNet, example_obs, with_context
 from gamma_coop.partners import Partner, policy_partner
 from gamma_coop.rl.checkpoint import (CheckpointError, load_checkpoint, read_manifest, save_checkpoint,
                                       write_manifest)
@@ -57,6 +57,11 @@ class Population:
         if len(idx) == 0:
             raise ValueError(f"{self.path}: the population has no {which} members")
         params = jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params)
+        if "context" in self.manifest:  # a z-conditioned Cooperator: it infers its partner's z with a VAE
+            from gamma_coop.cooperator.zcond import online_encoder, zcond_partner
+            from gamma_coop.generative.vae import load_vae
+            context = online_encoder(load_vae(Path(self.manifest["context"]["vae"])))
+            return zcond_partner(self.net, len(idx), context, name=f"zcond:{self.path.name}"), params
         return policy_partner(self.net, len(idx), greedy, name=f"{self.method}:{self.path.name}",
                               unstuck_steps=int(self.manifest.get("unstuck_steps", 0))), params
 
@@ -89,8 +94,11 @@ def load_population(path: Path) -> Population:
     manifest, (net, members) = read_manifest(path, "population", lambda m: (
         NetConfig.from_dict(m["net"]), [Member(**x) for x in m["members"]]))
     # A template of the right structure: one member's params, stacked.
-    template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)),
-                                   example_obs(manifest["layout"], net.obs)[None], jnp.ones(1, bool))
+    obs = example_obs(manifest["layout"], net.obs)
+    if "context" in manifest:
+        obs = with_context(obs, jnp.zeros(int(manifest["context"]["size"])))
+    template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), obs[None],
+                                   jnp.ones(1, bool))
     template = jax.tree.map(lambda p: jnp.zeros((len(members), *p.shape), p.dtype), template)
     params, meta = load_checkpoint(path / PARAMS, template)
     if meta.get("members") != len(members):

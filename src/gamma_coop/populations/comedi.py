@@ -113,7 +113,7 @@ def _choose_best(env, trainer, partner, earlier, job: ComediJob, k: int):
     earlier convention the current policy scores highest with (both seats, EVAL_EPISODES each)."""
     ids = np.stack([np.zeros(k * EVAL_EPISODES, int), np.repeat(np.arange(k), EVAL_EPISODES)], 1)
 
-    def before_call(runner, call):
+    def before_call(runner, call, history):
         if call % job.choose_every == 0:
             me = Agent(policy_partner(trainer.cfg.net, 1), runner.params)  # runner is stacked over 1 run
             them = Agent(partner, earlier)

@@ -48,3 +48,12 @@ def paper_cooperator_config() -> PPOConfig:
     """The appendix's Cooperator PPO: recurrent, 200 envs x 400 steps, 15 epochs; shaping for 100M steps."""
     return PPOConfig(num_envs=200, num_steps=400, total_steps=100_000_000, epochs=15, minibatches=4, lr=5e-4,
                      shaping_horizon=100_000_000, chunk_len=20, updates_per_call=1, net=PAPER_NET)
+
+
+def cooperator_config(preset: str = "quick", layout: str = "cramped_room") -> PPOConfig:
+    """Cooperator PPO. quick: the quick self-play network and batch, 1M env steps, shaping over the first half
+    (a fixed partner pool is an easier, less shifting target than self-play); paper: the appendix's."""
+    _check(preset)
+    if preset == "quick":
+        return dataclasses.replace(selfplay_config("quick", layout), total_steps=1_000_000, shaping_horizon=500_000)
+    return paper_cooperator_config()

@@ -84,7 +84,7 @@ def train_population(job: PopulationJob, out: Path, resume: bool = False,
     if job.entropy_alpha > 0:
         bonus = population_entropy_bonus(PolicyNet(cfg.net), job.entropy_alpha)
     trainer = make_trainer(cfg, env, reward_bonus=bonus)
-    before_call = (lambda runner, call: (runner, None, runner.params)) if bonus is not None else None
+    before_call = (lambda runner, call, history: (runner, None, runner.params)) if bonus is not None else None
     keys = jax.random.split(jax.random.PRNGKey(job.seed), job.runs)
     every = max(1, cfg.num_calls // job.snapshots)
     result = train_runs(trainer, keys, out / "train", job.to_dict(), resume=resume, label=f"{job.method} {job.layout}",

@@ -64,8 +64,9 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
                console: Optional[Console] = None) -> RunResult:
     """Train len(keys) independent runs (vmapped) for trainer.cfg.num_calls calls.
 
-    before_call(runner, call) -> (runner, partner_params, bonus_params) runs between calls (MEP's current
-    population, CoMeDi's choice of partner). Snapshots of the params go to run_dir/snapshots every
+    before_call(runner, call, history) -> (runner, partner_params, bonus_params) runs between calls (MEP's
+    current population, CoMeDi's choice of partner, a Cooperator's partner schedule); history holds the
+    summarise_call rows of the calls done. Snapshots of the params go to run_dir/snapshots every
     `snapshot_every` calls (0 = none), the initial params included.
     """
     cfg = trainer.cfg
@@ -93,7 +94,7 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
         for call in range(start_call, cfg.num_calls):
             bonus_params = None
             if before_call is not None:
-                runner, partner_params, bonus_params = before_call(runner, call)
+                runner, partner_params, bonus_params = before_call(runner, call, history)
             runner, metrics = train(runner, partner_params, bonus_params)
             rows = summarise_call(metrics, kind_names)
             history.append(rows)

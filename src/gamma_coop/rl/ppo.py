@@ -3,6 +3,8 @@ and the Cooperator).
 
 Each env has two *slots*. Slot A is always the learner, sitting in a seat drawn per episode; slot B is the other
 seat, played by the learner too (self-play) or by a partner drawn per episode from a `Partner` source.
+With a partner, `Runner.self_play_prob` makes an episode self-play instead (Carroll et al.'s PPO-BC warm-up,
+annealed by the caller between calls).
 What an env does is its `EnvKind`; a `Scenario` splits the batch of envs between kinds, e.g. CoMeDi's
 self-play / cross-play / mixed-play thirds, each with its own reward sign, loss weight and critic head.
 
@@ -28,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gamma_coop.nets.policy import NetConfig, PolicyNet, observe
+from gamma_coop.nets.policy import NetConfig, PolicyNet, observe, with_context
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import Partner
 
@@ -139,10 +141,13 @@ class Runner:
     seat: jax.Array         # [E] seat of slot A
     partner_id: jax.Array   # [E]
     partner_state: Any      # [E, S] per partner-played slot
+    context: Any            # [E, 2, ...] per slot, what a z-conditioned learner knows of the other slot's player
     switch: jax.Array       # [E] mixed-play switch time
     ep_return: jax.Array    # [E] sparse team return so far
     ep_shaped: jax.Array    # [E] shaped return so far (unweighted)
     partner_probs: jax.Array  # [M] distribution partner identities are drawn from
+    self_play: jax.Array    # [E] this episode the learner plays slot B too (partner envs only)
+    self_play_prob: jax.Array  # [] chance a partner env's episode is self-play instead
     value_stats: jax.Array  # [3] running mean, mean of squares, debias weight
     key: jax.Array
     update: jax.Array
@@ -172,14 +177,19 @@ class Trainer:
 
 def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(),
                  partner: Optional[Partner] = None,
-                 reward_bonus: Optional[Callable] = None) -> Trainer:
+                 reward_bonus: Optional[Callable] = None, context=None) -> Trainer:
     """Build the pure init/train functions of one run.
+
+    context (a `gamma_coop.cooperator.zcond.Context`) makes a z-conditioned learner: each slot's policy also
+    reads context.features of what the other slot's player has done this episode.
 
     reward_bonus(bonus_params, obs [N, ...], actions [N]) -> [N] is added to every learner transition's reward
     (MEP's population entropy); `bonus_params` is an argument of `train`, so it can change every call.
     """
     if scenario.needs_partner and partner is None:
         raise ValueError("this scenario needs a partner source")
+    if partner is not None and partner.hear is not None:
+        raise ValueError(f"{partner.name} watches the other player; such partners cannot be trained with")
     if cfg.net.num_values < scenario.num_values:
         cfg = dataclasses.replace(cfg, net=dataclasses.replace(cfg.net, num_values=scenario.num_values))
     net = PolicyNet(cfg.net)
@@ -197,14 +207,34 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
     def by_slot(x, seat):  # [E, 2(seat), ...] -> [E, 2(slot), ...]
         return jnp.where((seat == 0).reshape(-1, 1, *([1] * (x.ndim - 2))), x, x[:, ::-1])
 
+    per_slot = lambda f: jax.vmap(jax.vmap(f))  # over [E, 2]
+
+    def learner_obs(obs_by_seat, seat, context_state):
+        obs = by_slot(obs_by_seat, seat)
+        return obs if context is None else with_context(obs, per_slot(context.features)(context_state))
+
+    def fresh_context():
+        if context is None:
+            return jnp.zeros((E, 2))
+        one = context.init()
+        return jax.tree.map(lambda x: jnp.broadcast_to(x, (E, 2, *x.shape)), one)
+
+    def reset_context(context_state, first):
+        """A new episode starts knowing nothing of the partner."""
+        if context is None:
+            return context_state
+        return jax.tree.map(lambda f, c: jnp.where(_expand(first, c), f, c), fresh_context(), context_state)
+
     # ----------------------------------------------------------------------------------- episodes
     def new_episodes(key, runner_fields, partner_params, mask):
-        """Fresh seat, partner identity, partner state and switch time for the envs in `mask`."""
-        k_seat, k_id, k_init, k_switch = jax.random.split(key, 4)
+        """Fresh seat, partner identity, partner state, switch time and self-play draw for the envs in `mask`."""
+        k_seat, k_id, k_init, k_switch, k_self = jax.random.split(key, 5)
         seat = jnp.where(mask, jax.random.bernoulli(k_seat, 0.5, (E,)).astype(jnp.int32), runner_fields["seat"])
         switch = jnp.where(mask, jax.random.randint(k_switch, (E,), 0, cfg.horizon), runner_fields["switch"])
+        self_play = jnp.where(mask, jax.random.bernoulli(k_self, runner_fields["self_play_prob"], (E,)),
+                              runner_fields["self_play"])
         if partner is None:
-            return seat, runner_fields["partner_id"], runner_fields["partner_state"], switch
+            return seat, runner_fields["partner_id"], runner_fields["partner_state"], switch, self_play
         ids = jax.random.categorical(k_id, jnp.log(runner_fields["partner_probs"]), shape=(E,))
         ids = jnp.where(mask, ids, runner_fields["partner_id"])
         keys = jax.random.split(k_init, E * partner_slots).reshape(E, partner_slots, -1)
@@ -212,13 +242,14 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
             ids, keys)
         state = jax.tree.map(lambda f, old: jnp.where(mask.reshape(-1, *([1] * (f.ndim - 1))), f, old),
                              fresh, runner_fields["partner_state"])
-        return seat, ids, state, switch
+        return seat, ids, state, switch, self_play
 
     def init(key, partner_params=None):
         k_params, k_env, k_ep, k_run = jax.random.split(key, 4)
         env_state = jax.vmap(train_env.reset)(jax.random.split(k_env, E))
         # Shapes only: tracing the observation here would add its whole graph to init's compile time.
-        obs = jax.eval_shape(lambda s: observe(env, cfg.net.obs, s)[:, 0], env_state)
+        obs = jax.eval_shape(lambda s: learner_obs(observe(env, cfg.net.obs, s), jnp.zeros(E, jnp.int32),
+                                                   fresh_context())[:, 0], env_state)
         params = net.init(k_params, net.initial_hidden(E), jnp.zeros(obs.shape, obs.dtype), jnp.ones(E, bool))
         if partner is not None:
             probs = jnp.full(partner.num_identities, 1.0 / partner.num_identities)
@@ -228,12 +259,13 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         else:
             probs, pstate = jnp.ones(1), jnp.zeros((E, partner_slots))
         fields = dict(seat=jnp.zeros(E, jnp.int32), partner_id=jnp.zeros(E, jnp.int32), partner_state=pstate,
-                      switch=jnp.zeros(E, jnp.int32), partner_probs=probs)
-        seat, ids, pstate, switch = new_episodes(k_ep, fields, partner_params, jnp.ones(E, bool))
+                      switch=jnp.zeros(E, jnp.int32), partner_probs=probs, self_play=jnp.zeros(E, bool),
+                      self_play_prob=jnp.zeros(()))
+        seat, ids, pstate, switch, self_play = new_episodes(k_ep, fields, partner_params, jnp.ones(E, bool))
         return Runner(params=params, opt_state=optimizer.init(params), env_state=env_state,
                       hidden=jnp.zeros((E, 2, H)), first=jnp.ones(E, bool), seat=seat, partner_id=ids,
-                      partner_state=pstate, switch=switch, ep_return=jnp.zeros(E), ep_shaped=jnp.zeros(E),
-                      partner_probs=probs, value_stats=jnp.array([0.0, 0.0, 0.0]), key=k_run,
+                      partner_state=pstate, context=fresh_context(), switch=switch, ep_return=jnp.zeros(E), ep_shaped=jnp.zeros(E),
+                      partner_probs=probs, self_play=self_play, self_play_prob=jnp.zeros(()), value_stats=jnp.array([0.0, 0.0, 0.0]), key=k_run,
                       update=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32))
 
     # ----------------------------------------------------------------------------------- rollout
@@ -257,7 +289,8 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         states = runner.env_state
         t = states.timestep
         obs_cache = {cfg.net.obs: observe(env, cfg.net.obs, states)}
-        obs = by_slot(obs_cache[cfg.net.obs], runner.seat)
+        context_state = reset_context(runner.context, runner.first)
+        obs = learner_obs(obs_cache[cfg.net.obs], runner.seat, context_state)
         hidden, logits, value = policy_step(runner.params, runner.hidden, obs, runner.first)
         learner_action = jax.random.categorical(k_act, logits)
         log_probs = jax.nn.log_softmax(logits)
@@ -282,10 +315,16 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
             after_switch = t >= runner.switch
             mixed_learner = coin | after_switch[:, None]
             learner_plays = jnp.where(kind_mixed[:, None], mixed_learner, learner_plays)
+            learner_plays = learner_plays.at[:, 1].set(learner_plays[:, 1] | (runner.self_play & ~kind_mixed))
             trains = jnp.where(kind_mixed[:, None], after_switch[:, None], learner_plays)
             action = jnp.where(learner_plays, learner_action, paction)
 
         joint = by_slot(action, runner.seat)  # slot order -> seat order (the swap is its own inverse)
+        if context is not None:  # each slot watches the other's observation and action
+            if context.obs not in obs_cache:
+                obs_cache[context.obs] = observe(env, context.obs, states)
+            other_obs = by_slot(obs_cache[context.obs], runner.seat)[:, ::-1]
+            context_state = per_slot(context.update)(context_state, other_obs, action[:, ::-1])
         next_states, _, info = jax.vmap(train_env.step_autoreset)(jax.random.split(k_env, E), states, joint)
         done = info["done"]
         team_sparse = info["sparse_reward"].sum(-1)
@@ -299,16 +338,18 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         ep_return = runner.ep_return + team_sparse
         ep_shaped = runner.ep_shaped + shaped.sum(-1)
         fields = dict(seat=runner.seat, partner_id=runner.partner_id, partner_state=partner_state,
-                      switch=runner.switch, partner_probs=runner.partner_probs)
-        seat, ids, partner_state, switch = new_episodes(k_ep, fields, partner_params, done)
+                      switch=runner.switch, partner_probs=runner.partner_probs, self_play=runner.self_play,
+                      self_play_prob=runner.self_play_prob)
+        seat, ids, partner_state, switch, self_play = new_episodes(k_ep, fields, partner_params, done)
         transition = dict(
             obs=obs, first=runner.first, hidden=runner.hidden, action=learner_action,
             log_prob=jnp.take_along_axis(log_probs, learner_action[..., None], -1)[..., 0],
             value=value, reward=reward, done=done, trains=trains,
             episode_return=jnp.where(done, ep_return, 0.0), episode_shaped=jnp.where(done, ep_shaped, 0.0),
-            episode_partner=runner.partner_id)
+            episode_partner=jnp.where(runner.self_play, -1, runner.partner_id))  # -1: a self-play episode
         runner = runner.replace(env_state=next_states, hidden=hidden, first=done, seat=seat, partner_id=ids,
-                                partner_state=partner_state, switch=switch,
+                                partner_state=partner_state, context=context_state, switch=switch,
+                                self_play=self_play,
                                 ep_return=jnp.where(done, 0.0, ep_return), ep_shaped=jnp.where(done, 0.0, ep_shaped),
                                 key=key, env_steps=runner.env_steps + E)
         return (runner, partner_params, bonus_params), transition
@@ -356,7 +397,8 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         runner, partner_params, bonus_params = carry
         (runner, partner_params, bonus_params), traj = jax.lax.scan(
             env_step, (runner, partner_params, bonus_params), None, T)
-        obs_now = by_slot(observe(env, cfg.net.obs, runner.env_state), runner.seat)
+        obs_now = learner_obs(observe(env, cfg.net.obs, runner.env_state), runner.seat,
+                              reset_context(runner.context, runner.first))
         _, _, last_value = policy_step(runner.params, runner.hidden, obs_now, runner.first)
         stats = runner.value_stats
         advantage, target = gae(value_denorm(stats, traj["value"]), traj["reward"], traj["done"].astype(jnp.float32),
@@ -412,6 +454,11 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         return runner, metrics
 
     return Trainer(cfg, env, scenario, net, init, train)
+
+
+def _expand(mask, x):
+    """mask [E] broadcastable against x [E, ...]."""
+    return mask.reshape(-1, *([1] * (x.ndim - 1)))
 
 
 def gae(values, rewards, dones, last_value, gamma: float, lam: float):

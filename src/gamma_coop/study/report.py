@@ -13,6 +13,7 @@ import numpy as np
 from sqlalchemy import select
 
 from gamma_coop.evaluation.play import mean_se
+from gamma_coop.evaluation.stats import holm
 from gamma_coop.study.export import select_games
 from gamma_coop.study.protocol import LIKERT_QUESTIONS
 from gamma_coop.study.storage import Answer, Database, Participant
@@ -46,18 +47,6 @@ class Report:
     by_position: dict[str, list[tuple[int, float, float, int]]]  # layout -> (round, mean, se, n)
     participants: int
     excluded: int
-
-
-def holm(p_values) -> np.ndarray:
-    """Holm-Bonferroni adjusted p-values (step-down, monotone, capped at 1)."""
-    p = np.asarray(p_values, np.float64)
-    order = np.argsort(p)
-    adjusted = np.empty_like(p)
-    running = 0.0
-    for rank, i in enumerate(order):
-        running = max(running, min(1.0, (len(p) - rank) * p[i]))
-        adjusted[i] = running
-    return adjusted
 
 
 def build_report(db: Database, attentive_only: bool = True) -> Report:

@@ -1,0 +1,70 @@
+"""Evaluating Cooperators: every seed of a Cooperator artifact against evaluation partners (the held-out
+human proxy `bc_test`, held-out self-play agents), both seats, in one batch per seat order.
+
+Final numbers come from the **last** parameters of each seed, never from a checkpoint picked by its score
+against the evaluation partners (the official code's rule, which leaks the test set into the choice). The
+learning curve measures the training snapshots the same way with fewer episodes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import jax
+import numpy as np
+from rich.console import Console
+
+from gamma_coop.evaluation.play import Agent, play
+from gamma_coop.overcooked import Overcooked
+from gamma_coop.populations.artifact import load_population
+from gamma_coop.progress import track
+from gamma_coop.rl.loop import load_snapshot
+
+EVALUATION = "evaluation.json"
+
+
+def seed_returns(env: Overcooked, coop: Agent, seeds: int, partner: Agent, identities: int, episodes: int,
+                 key) -> np.ndarray:
+    """Mean return of every Cooperator seed with `partner`: [seeds], over `episodes` episodes in each seat,
+    the partner's identities taken in turn (so give a multiple of their number for an even mix)."""
+    seed_ids = np.repeat(np.arange(seeds), episodes)
+    partner_ids = np.tile(np.arange(episodes) % identities, seeds)
+    k0, k1 = jax.random.split(key)
+    r0, _, _ = play(env, coop, partner, np.stack([seed_ids, partner_ids], 1), k0)
+    r1, _, _ = play(env, partner, coop, np.stack([partner_ids, seed_ids], 1), k1)
+    return (r0.reshape(seeds, episodes) + r1.reshape(seeds, episodes)).mean(1) / 2
+
+
+def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: int = 50, curve_episodes: int = 8,
+                        seed: int = 0, console: Optional[Console] = None) -> dict:
+    """{"final": {name: [per seed]}, "curve": {"env_steps": [...], name: [[per seed] per point]}} for the
+    Cooperator artifact in `path`; evaluators maps a name to (Partner, params)."""
+    pop = load_population(Path(path))
+    env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
+    seeds = len(pop.members)
+    coop_partner, _ = pop.partner("all")
+    snapshots = sorted((Path(path) / "train" / "snapshots").glob("*.npz"))
+    ppo = pop.manifest["config"]["ppo"]
+    steps_per_call = ppo["num_envs"] * ppo["num_steps"] * ppo["updates_per_call"]
+    key = jax.random.PRNGKey(seed)
+    curve = {"env_steps": [], **{name: [] for name in evaluators}}
+    with track(f"evaluate {path.name}", len(snapshots) + 1, "checkpoints", console=console) as update:
+        for i, snap in enumerate(snapshots):
+            params, _ = load_snapshot(snap, pop.params)
+            curve["env_steps"].append(int(snap.stem) * steps_per_call)
+            for j, (name, (partner, pparams)) in enumerate(evaluators.items()):
+                r = seed_returns(env, Agent(coop_partner, params), seeds, Agent(partner, pparams),
+                                 partner.num_identities, curve_episodes, jax.random.fold_in(key, 1000 * i + j))
+                curve[name].append(r.tolist())
+            update(f"{curve['env_steps'][-1]:,} steps")
+        final = {}
+        rounds = -(-episodes // curve_episodes)  # batches of the curve's shape: no new compilation
+        for j, (name, (partner, pparams)) in enumerate(evaluators.items()):
+            r = [seed_returns(env, Agent(coop_partner, pop.params), seeds, Agent(partner, pparams),
+                              partner.num_identities, curve_episodes, jax.random.fold_in(key, 10**6 + 100 * j + k))
+                 for k in range(rounds)]
+            final[name] = np.mean(r, 0).tolist()
+        update("final")
+    return {"final": final, "curve": curve, "episodes": rounds * curve_episodes, "curve_episodes": curve_episodes,
+            "members": [m.id for m in pop.members]}

@@ -1,0 +1,229 @@
+"""The Cooperator experiment's report: one self-contained HTML file (figures embedded as data URIs, so it can
+be mailed or archived alone; no JS, no external references) and the same content as Markdown, which reads in a
+terminal or on GitHub with its PNGs beside it.
+
+The report is first built as a list of blocks (headings, paragraphs, tables, figures) and then rendered to each
+format, so the two never drift apart.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+import math
+import mimetypes
+import os
+from pathlib import Path
+
+from gamma_coop.evaluation import plots
+from gamma_coop.evaluation.stats import ALPHA, comparisons, results_table
+
+CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
+table{border-collapse:collapse;margin:0.5em 0 1.5em}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
+th{background:#f2f2f2}td:first-child,th:first-child{text-align:left}img{max-width:100%}
+figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}.note{color:#a33}"""
+
+
+@dataclasses.dataclass(frozen=True)
+class Heading:
+    level: int
+    text: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Paragraph:
+    text: str
+    note: bool = False       # something missing from the report
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    text: str
+    bold: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class Table:
+    headers: list[str]
+    rows: list[list[Cell]]
+
+
+@dataclasses.dataclass(frozen=True)
+class Figure:
+    title: str
+    path: Path               # an existing image file
+
+
+Block = Heading | Paragraph | Table | Figure
+
+
+def write_report(results: dict, out: Path) -> Path:
+    """Write report.html (self-contained), report.md and the PNG figures (out/figures/); returns report.html."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    blocks = _title_blocks(results) + _table_blocks(results) + _figure_blocks(results, out) + _timing_blocks(results)
+    (out / "report.md").write_text(_markdown(blocks, out), encoding="utf-8")
+    path = out / "report.html"
+    path.write_text(_html(_title(results), blocks), encoding="utf-8")
+    return path
+
+
+def results_markdown(results: dict) -> str:
+    """The results table and the significance tables, as Markdown."""
+    return _markdown(_table_blocks(results), Path("."))
+
+
+def _title(results: dict) -> str:
+    return f"GAMMA Cooperator experiment: {results['layout']}"
+
+
+def _title_blocks(results: dict) -> list[Block]:
+    partners = ", ".join(results["partners"])
+    return [Heading(1, _title(results)),
+            Paragraph(f"Layout {results['layout']}, preset {results['preset']}, {results['seeds']} seeds; "
+                      f"evaluation partners: {partners}.")]
+
+
+def _table_blocks(results: dict) -> list[Block]:
+    blocks: list[Block] = [
+        Heading(2, "Results"),
+        Paragraph("Final return per method (each seed's last checkpoint, mean over many episodes in both seats): "
+                  "mean ± standard error over seeds; normalised by the best method for that partner; "
+                  "the best per column in bold."),
+        _results_table(results),
+        Heading(2, "Significance"),
+        Paragraph(f"One-sided Welch t-tests of H1: mean(a) > mean(b) over seeds, Holm-Bonferroni correction over "
+                  f"the hypotheses of each partner; significant when p (Holm) < {ALPHA}."),
+    ]
+    for partner in results["partners"]:
+        blocks.append(Heading(3, f"with {partner}"))
+        table = _significance_table(results, partner)
+        blocks.append(table if table.rows else Paragraph("No hypotheses among these methods.", note=True))
+    return blocks
+
+
+def _results_table(results: dict) -> Table:
+    rows = results_table(results)
+    headers = ["method", "family", "n seeds"]
+    for partner in results["partners"]:
+        headers += [f"vs {partner}", f"normalised ({partner})"]
+    best = {partner: max((r.scores[partner].mean for r in rows if not math.isnan(r.scores[partner].mean)),
+                         default=math.nan) for partner in results["partners"]}
+    cells = []
+    for row in rows:
+        counts = {partner: s.n for partner, s in row.scores.items()}
+        seeds = (str(next(iter(counts.values()), 0)) if len(set(counts.values())) <= 1
+                 else ", ".join(f"{partner} {n}" for partner, n in counts.items()))
+        line = [Cell(row.method), Cell(row.family), Cell(seeds)]
+        for partner, s in row.scores.items():
+            bold = s.mean == best[partner]
+            line += [Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}", bold),
+                     Cell(f"{_num(s.normalised, '.2f')} ± {_num(s.normalised_se, '.2f')}", bold)]
+        cells.append(line)
+    return Table(headers, cells)
+
+
+def _significance_table(results: dict, partner: str) -> Table:
+    rows = []
+    for c in comparisons(results, partner):
+        verdict = "n/a" if math.isnan(c.p) else "yes" if c.significant else "no"
+        rows.append([Cell(f"{c.a} > {c.b}"), Cell(_num(c.difference, "+.1f")), Cell(_num(c.t, ".2f")),
+                     Cell(_num(c.p, ".3g")), Cell(_num(c.p_holm, ".3g")), Cell(verdict, c.significant)])
+    return Table(["hypothesis", "difference", "t", "p", "p (Holm)", "significant"], rows)
+
+
+def _figure_blocks(results: dict, out: Path) -> list[Block]:
+    figures = out / "figures"
+    has_curves = any(p in (m.get("curve") or {}) for m in results["methods"].values() for p in results["partners"])
+    blocks: list[Block] = [Heading(2, "Learning curves")]
+    if has_curves:
+        blocks.append(Figure("Mean return over seeds (± SE band) against environment steps",
+                             plots.learning_curves(results, figures / "learning_curves.png")))
+    else:
+        blocks.append(Paragraph("No learning curves in the results.", note=True))
+    blocks += [Heading(2, "Final returns"),
+               Figure("Final return per method, mean ± SE over seeds, with each partner",
+                      plots.result_bars(results, figures / "bars.png")),
+               Figure("Normalised by the best method", plots.normalised_bars(results, figures / "normalised.png"))]
+    given = results.get("figures") or {}
+    for key, title in (("latent", "Latent space of the generative model"),
+                       ("gif", "Best Cooperator with the human proxy")):
+        blocks += [Heading(2, title), _given_figure(title, given.get(key), out)]
+    return blocks
+
+
+def _given_figure(title: str, name: str | None, out: Path) -> Block:
+    """A figure the pipeline made (a path, taken as given or relative to `out`), or a note why it is missing."""
+    if not name:
+        return Paragraph(f"{title}: not produced by this run.", note=True)
+    path = next((p for p in (Path(name), out / name) if p.is_file()), None)
+    if path is None:
+        return Paragraph(f"{title}: file not found ({name}).", note=True)
+    return Figure(title, path)
+
+
+def _timing_blocks(results: dict) -> list[Block]:
+    blocks: list[Block] = [Heading(2, "Timings")]
+    stages = results.get("stages") or {}
+    if stages:
+        total = sum(stages.values())
+        rows = [[Cell(stage), Cell(f"{seconds:.1f}"), Cell(f"{100 * seconds / total:.0f}%" if total else "n/a")]
+                for stage, seconds in stages.items()]
+        rows.append([Cell("total", True), Cell(f"{total:.1f}", True), Cell("")])
+        blocks.append(Table(["stage", "wall seconds", "share"], rows))
+    else:
+        blocks.append(Paragraph("No stage timings in the results.", note=True))
+    trained = [(name, m["train_s"]) for name, m in results["methods"].items() if m.get("train_s") is not None]
+    if trained:
+        blocks.append(Table(["method", "Cooperator training (s)"],
+                            [[Cell(name), Cell(f"{seconds:.1f}")] for name, seconds in trained]))
+    return blocks
+
+
+def _num(x: float, spec: str) -> str:
+    return "n/a" if math.isnan(x) else format(x, spec)
+
+
+def _html(title: str, blocks: list[Block]) -> str:
+    body = "\n".join(_html_block(b) for b in blocks)
+    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n<title>{html.escape(title)}</title>'
+            f"\n<style>{CSS}</style>\n</head>\n<body>\n{body}\n</body>\n</html>\n")
+
+
+def _html_block(block: Block) -> str:
+    e = html.escape
+    if isinstance(block, Heading):
+        return f"<h{block.level}>{e(block.text)}</h{block.level}>"
+    if isinstance(block, Paragraph):
+        return f'<p class="note">{e(block.text)}</p>' if block.note else f"<p>{e(block.text)}</p>"
+    if isinstance(block, Table):
+        head = "".join(f"<th>{e(h)}</th>" for h in block.headers)
+        rows = "\n".join("<tr>" + "".join(f"<td><b>{e(c.text)}</b></td>" if c.bold else f"<td>{e(c.text)}</td>"
+                                          for c in row) + "</tr>" for row in block.rows)
+        return f"<table>\n<tr>{head}</tr>\n{rows}\n</table>"
+    mime = mimetypes.guess_type(block.path.name)[0] or "application/octet-stream"
+    data = base64.b64encode(block.path.read_bytes()).decode("ascii")
+    return (f'<figure><img alt="{e(block.title)}" src="data:{mime};base64,{data}">'
+            f"<figcaption>{e(block.title)}</figcaption></figure>")
+
+
+def _markdown(blocks: list[Block], out: Path) -> str:
+    return "\n\n".join(_markdown_block(b, out) for b in blocks) + "\n"
+
+
+def _markdown_block(block: Block, out: Path) -> str:
+    if isinstance(block, Heading):
+        return f"{'#' * block.level} {block.text}"
+    if isinstance(block, Paragraph):
+        return f"*{block.text}*" if block.note else block.text
+    if isinstance(block, Table):
+        lines = ["| " + " | ".join(_md_text(h) for h in block.headers) + " |", "|---" * len(block.headers) + "|"]
+        lines += ["| " + " | ".join(f"**{_md_text(c.text)}**" if c.bold and c.text else _md_text(c.text)
+                                    for c in row) + " |" for row in block.rows]
+        return "\n".join(lines)
+    return f"![{_md_text(block.title)}]({Path(os.path.relpath(block.path, out)).as_posix()})"
+
+
+def _md_text(text: str) -> str:
+    return text.replace("|", "\\|")
