@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -321,16 +322,10 @@ def eval_pair(ctx: typer.Context,
 
 def _episode_gif(env, agent_a, agent_b, ia: int, ib: int, path: Path, seed: int) -> None:
     import jax
-    import numpy as np
 
-    from gamma_coop.evaluation import play
-    from gamma_coop.overcooked.render import write_gif
-    returns, _, (states, _) = play(env, agent_a, agent_b, np.array([[ia, ib]]), jax.random.PRNGKey(seed + 1),
-                                   record=True)
-    host = jax.tree.map(np.asarray, states)
-    frames = [jax.tree.map(lambda x, t=t: x[t, 0], host) for t in range(env.horizon)]
-    write_gif(env, frames, path)
-    console.print(f"wrote {path}: one episode, return {returns[0]:.0f}")
+    from gamma_coop.evaluation.play import episode_gif
+    ret = episode_gif(env, agent_a, agent_b, ia, ib, path, jax.random.PRNGKey(seed + 1))
+    console.print(f"wrote {path}: one episode, return {ret:.0f}")
 
 
 @eval_app.command("crossplay")
@@ -540,33 +535,15 @@ def data_collect(population: Path = typer.Option(..., help="population directory
                  seed: int = _SEED):
     """Joint trajectories of a population: every ordered pair of members (self-pairs too), stochastic actions.
     Held-out members play among themselves for the validation / test split (meta split = heldout)."""
-    import jax
-    import numpy as np
-
     from gamma_coop.data import save_trajectories
-    from gamma_coop.data.collect import collect
-    from gamma_coop.evaluation import Agent
-    from gamma_coop.progress import track
+    from gamma_coop.data.collect import collect_population
     if out.exists() and not force:
         _fail(f"{out} exists; pass --force to overwrite it or choose another file")
     pop, _ = _load_agent(str(population))
     env = _env(pop.layout, pop.dynamics, pop.horizon)
     start = time.perf_counter()
-    plan = [("train", episodes), ("heldout", episodes // 4 if heldout_episodes is None else heldout_episodes)]
-    trajectories, rows = [], []
-    for split, count in plan:
-        members = pop.indices(split)
-        if count == 0 or len(members) == 0:
-            continue
-        agent = Agent(*pop.partner(split))
-        with track(f"collect {split}", count, "episodes", console=err_console) as update:
-            got = collect(env, agent, [pop.members[i].id for i in members], count,
-                          jax.random.fold_in(jax.random.PRNGKey(seed), len(trajectories)),
-                          meta={"source": f"population:{pop.path}", "method": pop.method, "split": split},
-                          progress=lambda n: update(f"{n} episodes", advance=n))
-        trajectories += got
-        returns = np.array([t.rewards.sum() for t in got])
-        rows.append((split, len(members), len(got), returns.mean()))
+    trajectories, rows = collect_population(pop, env, episodes, episodes // 4 if heldout_episodes is None
+                                            else heldout_episodes, seed, console=err_console)
     save_trajectories(out, trajectories, extra={"population": str(pop.path), "method": pop.method})
     table = Table("split", "members", "episodes", "mean return", title=f"{out}: {pop.method} on {pop.layout}")
     for split, m, n, r in rows:
@@ -577,22 +554,12 @@ def data_collect(population: Path = typer.Option(..., help="population directory
 
 
 def _train_bc(trajectories, source: str, out: Path, seed: int, max_epochs: int, unstuck_steps: int):
-    import numpy as np
-
-    from gamma_coop.partners.bc import BCConfig, bc_samples, save_bc, split_sequences, train_bc
-    from gamma_coop.progress import track
-    seqs = _sequences(trajectories)
-    cfg = BCConfig(max_epochs=max_epochs, unstuck_steps=unstuck_steps, seed=seed)
-    obs, actions, sequence = bc_samples(seqs, cfg.obs)
+    from gamma_coop.partners.bc import fit_bc
     try:
-        is_val = split_sequences(sequence, cfg.val_fraction, np.random.default_rng(seed))
+        return fit_bc(trajectories, source, out, seed=seed, max_epochs=max_epochs, unstuck_steps=unstuck_steps,
+                      console=err_console)
     except ValueError as err:
-        _fail(f"{source}: {err}")
-    with track(f"bc {seqs.env.layout.name}", cfg.max_epochs, "epochs", console=err_console) as update:
-        result = train_bc(obs, actions, is_val, cfg,
-                          progress=lambda h: update(f"val loss {h['val_loss']:.3f} acc {h['val_accuracy']:.3f}"))
-    save_bc(out, result, cfg, seqs, source)
-    return result
+        _fail(str(err))
 
 
 @train_app.command("bc")
@@ -841,40 +808,16 @@ def vae_latent_plot(vae: Path = typer.Option(..., help="VAE directory"),
                     per_source: int = typer.Option(40, min=2, help="chunks per member / human split / sampler"),
                     out: Path = typer.Option(Path("runs/latent.png"), help="PNG to write"), seed: int = _SEED):
     """t-SNE of encoder means: population members, humans, and VAE-sampled partners (the paper's Figure 1)."""
-    import jax
-    import numpy as np
-
-    from gamma_coop.data.collect import played_trajectories
-    from gamma_coop.evaluation import Agent
-    from gamma_coop.generative.latent import embed_2d, latent_points, plot_latents
-    from gamma_coop.generative.partner import vae_agent
+    from gamma_coop.generative.latent import latent_picture
     model = _load_vae_or_fail(vae)
-    points, groups = [], []
-
-    def add(trajs, label_of, players=(0, 1)):
-        z, labels = latent_points(model, _sequences(trajs), label_of, per_source, seed, players)
-        points.append(z)
-        groups.extend(labels)
-
     trajectories, _ = _load_data(data, model.layout, None)
-    add(trajectories, lambda meta, p: f"population {meta['members'][p].rsplit('-', 1)[-1]}")
-    for spec in [s for s in human_data.split(",") if s]:
-        human, _ = _load_data(spec, model.layout)
-        add(human, lambda meta, p, s=spec: s)
+    humans = {spec: _load_data(spec, model.layout)[0] for spec in human_data.split(",") if spec}
     pop, _ = _load_agent(str(population or trajectories[0].meta["source"].partition(":")[2]))
-    env = _env(pop.layout, pop.dynamics, pop.horizon)
-    members = Agent(*pop.partner("train"))
-    for name in [s for s in samplers.split(",") if s]:
-        try:
-            partner = Agent(*vae_agent(model, (name,)))
-        except ValueError as err:
-            _fail(str(err))
-        ids = np.stack([np.arange(per_source) % members.partner.num_identities, np.zeros(per_source, int)], 1)
-        played = played_trajectories(env, members, partner, ids, jax.random.PRNGKey(seed + 7),
-                                     lambda row, name=name: {"sampler": name})
-        add(played, lambda meta, p: f"VAE z ~ {meta['sampler']}", players=(1,))
-    xy = embed_2d(np.concatenate(points), seed)
-    png = plot_latents(xy, groups, out, f"{model.layout}: encoder means (t-SNE)")
+    try:
+        png, groups = latent_picture(model, trajectories, humans, pop, [s for s in samplers.split(",") if s], out,
+                                     per_source=per_source, seed=seed)
+    except ValueError as err:
+        _fail(str(err))
     console.print(f"wrote {png}: {len(groups)} chunks from " + ", ".join(
         f"{g} ({groups.count(g)})" for g in dict.fromkeys(groups)))
 
@@ -909,3 +852,118 @@ def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
     if json_out:
         json_out.parent.mkdir(parents=True, exist_ok=True)
         json_out.write_text(json.dumps(r, indent=1))
+
+
+# ------------------------------------------------------------------- Cooperators and the whole experiment
+@train_app.command("cooperator")
+def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR (its training members, or a BC "
+                                                      "model) or vae:DIR[:SAMPLER] (prior, human, human_diag)"),
+                         layout: str = _LAYOUT, preset: str = _PRESET, seed: int = _SEED,
+                         seeds: int = typer.Option(1, min=1, help="independent Cooperators, trained together"),
+                         steps: Optional[int] = _STEPS,
+                         out: Path = typer.Option(Path("runs/cooperator"), help="output directory"),
+                         resume: bool = _RESUME,
+                         warmup_steps: int = typer.Option(0, min=0, help="self-play warm-up annealed to the partners "
+                                                          "over these env steps (PPO-BC)"),
+                         prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling"),
+                         zcond_vae: Optional[Path] = typer.Option(None, help="z-conditioned: the VAE whose encoder "
+                                                                  "infers the partner's z online"),
+                         name: str = typer.Option("cooperator", help="the name results are reported under")):
+    """A Cooperator: PPO against a partner source, a partner and seat drawn per episode; one member per seed."""
+    from gamma_coop.cooperator.train import CooperatorJob, PartnerSource, train_cooperator
+    from gamma_coop.populations.presets import cooperator_config
+    from gamma_coop.rl.checkpoint import CheckpointError
+    _check_preset(preset)
+    _env(layout, None)
+    try:
+        PartnerSource.parse(partners)
+        ppo = cooperator_config(preset, layout)
+        if steps is not None:
+            ppo = dataclasses.replace(ppo, total_steps=steps)
+        job = CooperatorJob(name, layout, partners, ppo, seeds=seeds, seed=seed, warmup_steps=warmup_steps,
+                            prioritised=prioritised, context_vae=str(zcond_vae) if zcond_vae else None)
+        start = time.perf_counter()
+        pop, result = train_cooperator(job, out, resume=resume, console=err_console)
+    except (CheckpointError, ValueError, FileNotFoundError) as err:
+        _fail(str(err))
+    last = result.history[-1]
+    console.print(f"[bold]done in {time.perf_counter() - start:.0f} s[/]: {out} ({seeds} seeds, "
+                  f"{last[0]['env_steps']:,} env steps each; training return "
+                  + ", ".join(f"{r['return']:.1f}" for r in last) + f"); evaluate: gamma eval --a {out} --b DIR")
+
+
+@app.command("run")
+def run_cmd(layout: str = _LAYOUT, preset: str = _PRESET,
+            methods: str = typer.Option("default", help="comma-separated, 'default' (FCP, FCP+GAMMA, PPO-BC, "
+                                        "GAMMA-HA-DFT) or 'all'"),
+            seeds: Optional[int] = typer.Option(None, min=1, help="Cooperator seeds per method (3 quick, 5 paper)"),
+            seed: int = _SEED, out: Path = typer.Option(Path("runs/gamma"), help="output directory"),
+            resume: bool = typer.Option(False, help="continue stages a killed run left unfinished"),
+            cooperator_steps: Optional[int] = typer.Option(None, min=1, help="env steps per Cooperator"),
+            population_steps: Optional[int] = typer.Option(None, min=1, help="env steps per self-play run"),
+            vae_epochs: Optional[int] = typer.Option(None, min=1, help="VAE epochs"),
+            mep_prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling")):
+    """The whole experiment on one layout: populations -> datasets -> VAE -> human fine-tuning -> Cooperators ->
+    evaluation vs the human proxy and held-out agents -> OUT/report/report.html. Finished stages are kept."""
+    from gamma_coop.evaluation.report import results_markdown, write_report
+    from gamma_coop.pipeline import DEFAULT_METHODS, METHODS, PipelineError, RunConfig, run_pipeline
+    from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_bytes
+    _check_preset(preset)
+    _env(layout, None)
+    chosen = {"default": DEFAULT_METHODS, "all": tuple(METHODS)}.get(methods)
+    chosen = chosen or tuple(m.strip() for m in methods.split(",") if m.strip())
+    start = time.perf_counter()
+    try:
+        cfg = RunConfig.for_preset(preset, layout=layout, methods=chosen, seeds=seeds, seed=seed,
+                                   cooperator_steps=cooperator_steps, population_steps=population_steps,
+                                   vae_epochs=vae_epochs, mep_prioritised=mep_prioritised or None)
+        results = run_pipeline(cfg, out, resume=resume, console=err_console)
+    except (PipelineError, CheckpointError, ValueError, FileNotFoundError) as err:
+        _fail(str(err))
+    results["wall_s"] = time.perf_counter() - start
+    atomic_write_bytes(out / "results.json", json.dumps(results, indent=1).encode())
+    report = write_report(results, out / "report")
+    console.print(results_markdown(results))
+    cached = results["cached_stages"]
+    console.print(f"[bold]done in {results['wall_s']:.0f} s[/] ({len(results['stages'])} stages"
+                  + (f", {len(cached)} kept from before" if cached else "") + f"): {report}")
+
+
+@bench_app.command("cooperator")
+def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
+                     presets: str = typer.Option("quick,paper", help="networks to time: quick, paper"),
+                     partners: str = typer.Option("self-play,population,vae", help="partner kinds to time"),
+                     paper_envs: Optional[int] = typer.Option(None, min=1, help="envs for the paper network "
+                                                              "(default: 8 on a CPU, the paper's 200 on a GPU)"),
+                     calls: int = typer.Option(2, min=1, help="timed PPO updates per measurement"),
+                     json_out: Optional[Path] = typer.Option(None, "--json", help="write the records")):
+    """Cooperator-training env steps/s (partner inference + PPO) beside the env alone on the same batch."""
+    import jax
+
+    from gamma_coop.benchmarks.cooperator_speed import PARTNERS, time_cooperator
+    from gamma_coop.populations.presets import PRESETS
+    preset_list = [s for s in presets.split(",") if s]
+    partner_list = [s for s in partners.split(",") if s]
+    if set(preset_list) - set(PRESETS) or set(partner_list) - set(PARTNERS):
+        _fail(f"--presets from {', '.join(PRESETS)}; --partners from {', '.join(PARTNERS)}")
+    _env(layout, None)
+    backend = jax.default_backend()
+    envs = {"quick": None, "paper": paper_envs or (8 if backend == "cpu" else 200)}
+    records = []
+    from gamma_coop.progress import track
+    with track("cooperator training speed", len(preset_list) * len(partner_list), "runs", console=err_console) as update:
+        for preset in preset_list:
+            for partner in partner_list:
+                records.append(time_cooperator(preset, partner, layout, envs[preset], calls))
+                update(f"{preset} / {partner}: {records[-1].steps_per_s:,.0f} steps/s")
+    table = Table("network", "partner", "envs x steps", "training steps/s", "env alone steps/s", "training / env",
+                  "compile s", title=f"Cooperator training on {layout} ({backend}; {calls} timed updates each)")
+    for r in records:
+        table.add_row(r.net, r.partner, f"{r.num_envs} x {r.num_steps}", f"{r.steps_per_s:,.0f}",
+                      f"{r.env_steps_per_s:,.0f}", f"{r.ratio:.3f}", f"{r.compile_s:.1f}")
+    console.print(table)
+    if json_out:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps([{**dataclasses.asdict(r), "ratio": r.ratio, "backend": backend}
+                                        for r in records], indent=1))
+        console.print(f"wrote {json_out}")

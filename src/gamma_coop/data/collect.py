@@ -43,3 +43,25 @@ def collect(env: Overcooked, agent: Agent, member_ids: list[str], episodes: int,
         if progress:
             progress(len(chunk))
     return out
+
+
+def collect_population(pop, env: Overcooked, episodes: int, heldout_episodes: int, seed: int,
+                       console=None) -> tuple[list[Trajectory], list[tuple]]:
+    """A population's dataset: `episodes` among its training members (meta split "train") and
+    `heldout_episodes` among its held-out members (split "heldout", the validation / test data).
+    Returns the trajectories and per split (split, members, episodes, mean return)."""
+    from gamma_coop.progress import track
+    trajectories, rows = [], []
+    for split, count in (("train", episodes), ("heldout", heldout_episodes)):
+        members = pop.indices(split)
+        if count == 0 or len(members) == 0:
+            continue
+        agent = Agent(*pop.partner(split))
+        with track(f"collect {split}", count, "episodes", console=console) as update:
+            got = collect(env, agent, [pop.members[i].id for i in members], count,
+                          jax.random.fold_in(jax.random.PRNGKey(seed), len(trajectories)),
+                          meta={"source": f"population:{pop.path}", "method": pop.method, "split": split},
+                          progress=lambda n: update(f"{n} episodes", advance=n))
+        trajectories += got
+        rows.append((split, len(members), len(got), float(np.mean([t.rewards.sum() for t in got]))))
+    return trajectories, rows

@@ -126,3 +126,12 @@ def selfplay_returns(env: Overcooked, agent: Agent, num: int, episodes: int, key
     ids = np.repeat(np.arange(num), episodes)[:, None].repeat(2, 1)
     returns, _, _ = play(env, agent, agent, ids, key)
     return returns.reshape(num, episodes).mean(-1)
+
+
+def episode_gif(env: Overcooked, a: Agent, b: Agent, id_a: int, id_b: int, path, key) -> float:
+    """Play one episode (a in seat 0) and write it as a GIF; returns its return."""
+    from gamma_coop.overcooked.render import write_gif
+    returns, _, (states, _) = play(env, a, b, np.array([[id_a, id_b]]), key, record=True)
+    host = jax.tree.map(np.asarray, states)
+    write_gif(env, [jax.tree.map(lambda x, t=t: x[t, 0], host) for t in range(env.horizon)], path)
+    return float(returns[0])

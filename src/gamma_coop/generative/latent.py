@@ -55,3 +55,38 @@ def plot_latents(xy: np.ndarray, groups: list[str], path: Path, title: str) -> P
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def latent_picture(vae: VAE, population_trajectories: list, humans: dict, population, samplers, out: Path, *,
+                   per_source: int = 40, seed: int = 0) -> tuple[Path, list[str]]:
+    """The Figure-1 PNG: encoder means of chunks of the population's members (labelled by checkpoint kind),
+    of each human data set (humans: label -> trajectories), and of VAE partners drawn from each sampler
+    playing with the population's training members. Returns the PNG and the label of every point.
+    Raises ValueError for an unknown sampler."""
+    import jax
+
+    from gamma_coop.data.collect import played_trajectories
+    from gamma_coop.data.sequences import to_sequences
+    from gamma_coop.evaluation.play import Agent
+    from gamma_coop.generative.partner import vae_agent
+    from gamma_coop.overcooked import Overcooked
+    points, groups = [], []
+
+    def add(trajs, label_of, players=(0, 1)):
+        z, labels = latent_points(vae, to_sequences(trajs), label_of, per_source, seed, players)
+        points.append(z)
+        groups.extend(labels)
+
+    add(population_trajectories, lambda meta, p: f"population {meta['members'][p].rsplit('-', 1)[-1]}")
+    for label, trajs in humans.items():
+        add(trajs, lambda meta, p, label=label: label)
+    env = Overcooked(population.layout, population.dynamics, horizon=population.horizon)
+    members = Agent(*population.partner("train"))
+    for name in samplers:
+        partner = Agent(*vae_agent(vae, (name,)))
+        ids = np.stack([np.arange(per_source) % members.partner.num_identities, np.zeros(per_source, int)], 1)
+        played = played_trajectories(env, members, partner, ids, jax.random.PRNGKey(seed + 7),
+                                     lambda row, name=name: {"sampler": name})
+        add(played, lambda meta, p: f"VAE z ~ {meta['sampler']}", players=(1,))
+    xy = embed_2d(np.concatenate(points), seed)
+    return plot_latents(xy, groups, out, f"{vae.layout}: encoder means (t-SNE)"), groups

@@ -113,6 +113,26 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCCo
                     int(len(val_y)))
 
 
+def fit_bc(trajectories, source: str, out: Path, *, seed: int = 0, max_epochs: int = 100, unstuck_steps: int = 3,
+           console=None) -> BCResult:
+    """Train BC on trajectories (both players' sequences, a validation split of them) and save it to `out`.
+    Raises ValueError when the data cannot be split."""
+    from gamma_coop.data.sequences import to_sequences
+    from gamma_coop.progress import track
+    seqs = to_sequences(trajectories)
+    cfg = BCConfig(max_epochs=max_epochs, unstuck_steps=unstuck_steps, seed=seed)
+    obs, actions, sequence = bc_samples(seqs, cfg.obs)
+    try:
+        is_val = split_sequences(sequence, cfg.val_fraction, np.random.default_rng(seed))
+    except ValueError as err:
+        raise ValueError(f"{source}: {err}") from None
+    with track(f"bc {seqs.env.layout.name}", cfg.max_epochs, "epochs", console=console) as update:
+        result = train_bc(obs, actions, is_val, cfg,
+                          progress=lambda h: update(f"val loss {h['val_loss']:.3f} acc {h['val_accuracy']:.3f}"))
+    save_bc(out, result, cfg, seqs, source)
+    return result
+
+
 def save_bc(path: Path, result: BCResult, cfg: BCConfig, seqs: Sequences, source: str) -> Path:
     env = seqs.env
     member = Member(id="bc", run=0, checkpoint="final", env_steps=0, train_return=float("nan"))

@@ -61,8 +61,10 @@ class Population:
             from gamma_coop.cooperator.zcond import online_encoder, zcond_partner
             from gamma_coop.generative.vae import load_vae
             context = online_encoder(load_vae(Path(self.manifest["context"]["vae"])))
-            return zcond_partner(self.net, len(idx), context, name=f"zcond:{self.path.name}"), params
-        return policy_partner(self.net, len(idx), greedy, name=f"{self.method}:{self.path.name}",
+            return zcond_partner(self.net, len(idx), context), params
+        # named by method, not by path: equal members of different artifacts share one Partner, hence one
+        # compiled rollout (the pipeline evaluates a dozen Cooperators in one process)
+        return policy_partner(self.net, len(idx), greedy, name=self.method,
                               unstuck_steps=int(self.manifest.get("unstuck_steps", 0))), params
 
 
