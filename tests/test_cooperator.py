@@ -113,7 +113,7 @@ def test_rollout_lets_a_partner_hear_the_other_players_last_action():
                             np.zeros((2, 2), int), jax.random.PRNGKey(0), record=True)
     np.testing.assert_array_equal(np.asarray(joint)[:, 0, 0], [STAY] + [INTERACT] * 5)
     with pytest.raises(ValueError, match="watch"):
-        mix_partners([mimic, constant_partner(STAY)])
+        mix_partners([mimic, mimic])
     with pytest.raises(ValueError, match="watches"):
         make_trainer(dataclasses.replace(TINY), env, Scenario((EnvKind("coop", partner=True),)), mimic)
 

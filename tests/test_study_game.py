@@ -64,6 +64,7 @@ def test_the_state_follows_the_env(engine):
 
 class _SlowAgent:
     """Stands in for a CompiledAgent whose inference takes longer than a tick until released."""
+    hears = False
 
     def __init__(self):
         self.release = threading.Event()
@@ -129,3 +130,28 @@ def test_population_agent_plays_either_seat(tmp_path, engine):
         load_agent(f"population:runs/{path.name}:nope", tmp_path, roots)
     with pytest.raises(AgentSourceError, match="not a population"):
         load_agent("population:runs", tmp_path, roots)
+
+
+def test_an_agent_that_watches_its_partner_hears_every_human_action(engine):
+    """A mimic agent plays the human's previous key: STAY first, then what the human pressed a tick before."""
+    import jax.numpy as jnp
+
+    from gamma_coop.partners import Partner
+    from gamma_coop.study.agents import StudyAgent
+    mimic = Partner("mimic", 1, lambda params, key: jnp.asarray(STAY, jnp.int32),
+                    lambda params, heard, obs, key: (heard, heard), "featurized",
+                    hears="featurized", hear=lambda params, state, other_obs, other_action: other_action)
+    compiled = CompiledAgent(StudyAgent("mimic", mimic, jnp.zeros((1, 1)), ("mimic",)), engine)
+    keys = [NORTH, EAST, INTERACT, WEST]
+    with concurrent.futures.ThreadPoolExecutor(1) as executor:
+        seat = AgentSeat(compiled, 0, 1, jax.random.PRNGKey(0), executor)
+        steps = []
+        game = Game("g", engine, [None, seat], engine.env.initial_state(), 0.01,
+                    on_step=lambda g, actions, reward: steps.append(actions))
+        for key in keys:
+            seat._pending.result(30)
+            game.press(0, key)
+            game.tick()
+        seat._pending.result(30)
+        game.tick()
+    assert [agent for _, agent in steps] == [STAY] + keys

@@ -73,6 +73,7 @@ class RunConfig:
     vae_epochs: Optional[int] = 12       # None: the preset's
     vae_width: Optional[int] = 64        # quick VAE's dense / GRU width (None: the preset's)
     finetune_epochs: int = 15
+    bc_epochs: int = 100                 # at most (early stopping)
     cooperator_steps: Optional[int] = None  # None: the preset's
     warmup_steps: Optional[int] = None   # PPO-BC's self-play warm-up (None: a fifth of the Cooperator's steps)
     mep_prioritised: bool = False        # MEP's prioritised partner sampling (else uniform, like most reimplementations)
@@ -225,9 +226,9 @@ def _bc_stages(stages: Stages, cfg: RunConfig, out: Path) -> dict[str, Path]:
     for split in ("train", "test"):
         def build(path, resume, split=split):
             fit_bc(human.human_trajectories(split, cfg.layout), f"human:{split}", path, seed=cfg.seed,
-                   console=stages.console)
-        dirs[split] = stages.run(f"bc-{split}", out / "bc" / f"bc_{split}",
-                                 {"layout": cfg.layout, "split": split, "seed": cfg.seed}, build, resumable=False)
+                   max_epochs=cfg.bc_epochs, console=stages.console)
+        config = {"layout": cfg.layout, "split": split, "seed": cfg.seed, "epochs": cfg.bc_epochs}
+        dirs[split] = stages.run(f"bc-{split}", out / "bc" / f"bc_{split}", config, build, resumable=False)
     return dirs
 
 

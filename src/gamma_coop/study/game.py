@@ -8,12 +8,14 @@ An agent seat never holds up a tick: right after each step its next action is co
 (jitted inference, with the recurrent state kept per game). The tick takes the action if it is ready; if not,
 the agent STAYs for that tick (counted as a late step) and the action is used at the first tick after it
 arrives. The agent thus always acts on the last state it saw, and its recurrent state sees every state it
-acted on.
+acted on. An agent that watches its partner (the z-conditioned Cooperator's `hear`) is told every step's other
+action, in order, before it computes its next action -- late steps included.
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
 import functools
 import time
@@ -83,6 +85,17 @@ class CompiledAgent:
         self._act = jax.jit(act)
         self._init = jax.jit(partner.init)
         self._select = jax.jit(partner.select)
+        self.hears = partner.hear is not None
+        if self.hears:
+            def hear(params_i, partner_state, state, seat, other_action):
+                batch = jax.tree.map(lambda x: x[None], state)
+                other_obs = observe(env, partner.hears, batch)[0, 1 - seat]
+                return partner.hear(params_i, partner_state, other_obs, other_action)
+            self._hear = jax.jit(hear)
+
+    def hear(self, params_i, partner_state, state: State, seat: int, other_action: int):
+        """The partner state after watching the other player take `other_action` in `state`."""
+        return self._hear(params_i, partner_state, state, jnp.asarray(seat), jnp.asarray(other_action, jnp.int32))
 
     def start(self, identity: int, key: jax.Array):
         """(params_i, initial partner state) of one identity."""
@@ -111,9 +124,13 @@ class AgentSeat:
         self._key, init_key = jax.random.split(key)
         self._params, self._partner_state = compiled.start(identity, init_key)
         self._pending: Optional[concurrent.futures.Future] = None
+        self._heard: collections.deque = collections.deque()  # (state, other action) not yet told to the agent
 
-    def think(self, state: State) -> None:
-        """Start computing the action for `state` (unless the previous one is still being computed)."""
+    def think(self, state: State, heard: Optional[tuple[State, int]] = None) -> None:
+        """Start computing the action for `state` (unless the previous one is still being computed); `heard`
+        = (the previous state, the other player's action in it), for agents that watch their partner."""
+        if heard is not None and self.compiled.hears:
+            self._heard.append(heard)
         if self._pending is None:
             self._pending = self.executor.submit(self._compute, state)
 
@@ -125,6 +142,10 @@ class AgentSeat:
         return action
 
     def _compute(self, state: State) -> int:
+        while self._heard:
+            before, other_action = self._heard.popleft()
+            self._partner_state = self.compiled.hear(self._params, self._partner_state, before, self.seat,
+                                                     other_action)
         self._key, key = jax.random.split(self._key)
         action, self._partner_state = self.compiled.act(self._params, self._partner_state, state, self.seat, key)
         return action
@@ -173,13 +194,14 @@ class Game:
             actions.append(STAY if action is None else action)
         self._keys = [None, None]
         joint = (actions[0], actions[1])
+        before = self.state
         self.state, reward = self.engine.step(self.state, joint)
         self.t += 1
         self.score += reward
         self.tick_times.append(time.monotonic())
-        for seat in self.seats:
+        for i, seat in enumerate(self.seats):
             if seat is not None:
-                seat.think(self.state)
+                seat.think(self.state, heard=(before, joint[1 - i]))
         self.on_step(self, joint, reward)
         return joint, reward
 

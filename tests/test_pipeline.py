@@ -1,0 +1,56 @@
+"""`gamma run` end to end at a tiny size: every stage runs, the report is written, a rerun keeps every stage,
+a changed configuration and an interrupted stage are refused, and --resume finishes the interrupted stage."""
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from gamma_coop.cli import app
+from gamma_coop.evaluation.report import write_report
+from gamma_coop.pipeline import PipelineError, RunConfig, run_pipeline
+
+TINY = dict(layout="cramped_room", methods=("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA-HA-DFT", "FCP+GAMMA-Z"), seeds=2,
+            fcp_seeds=2, heldout=1, population_steps=1, dataset_episodes=8, vae_epochs=1, vae_width=16,
+            finetune_epochs=1, bc_epochs=2, cooperator_steps=1, eval_episodes=2, curve_episodes=2, curve_points=2)
+
+
+@pytest.mark.slow
+def test_tiny_pipeline_end_to_end(tmp_path):
+    cfg = RunConfig.for_preset("quick", **TINY)
+    results = run_pipeline(cfg, tmp_path)
+    assert list(results["methods"]) == list(TINY["methods"])
+    assert set(results["partners"]) == {"heldout", "bc_test"}
+    for name, m in results["methods"].items():
+        for partner in results["partners"]:
+            assert len(m["final"][partner]) == 2, name  # one value per seed
+            assert len(m["curve"][partner]) == len(m["curve"]["env_steps"]) == 2
+    assert results["methods"]["FCP+GAMMA"]["base"] == "FCP" and results["methods"]["GAMMA-HA-DFT"]["base"] is None
+    report = write_report(results, tmp_path / "report")
+    html = report.read_text()
+    assert "FCP+GAMMA &gt; FCP" in html and "data:image/gif;base64" in html and "data:image/png;base64" in html
+    assert not results["cached_stages"]
+
+    again = run_pipeline(cfg, tmp_path)  # everything is kept
+    assert set(again["cached_stages"]) == set(again["stages"])
+    assert again["methods"]["FCP"]["final"] == results["methods"]["FCP"]["final"]
+
+    with pytest.raises(PipelineError, match="another configuration"):
+        run_pipeline(RunConfig.for_preset("quick", **{**TINY, "eval_episodes": 4}), tmp_path)
+
+    params = dict(np.load(tmp_path / "cooperators" / "fcp-gamma" / "params.npz"))
+    (tmp_path / "stages" / "cooperator-fcp-gamma.json").unlink()  # as if killed before the stage finished
+    with pytest.raises(PipelineError, match="--resume"):
+        run_pipeline(cfg, tmp_path)
+    resumed = run_pipeline(cfg, tmp_path, resume=True)
+    assert "cooperator-fcp-gamma" not in resumed["cached_stages"]
+    assert json.loads((tmp_path / "stages" / "cooperator-fcp-gamma.json").read_text())["config"]["job"]["seeds"] == 2
+    # it continued from its last checkpoint (all calls done): the same Cooperator, not a new one
+    after = np.load(tmp_path / "cooperators" / "fcp-gamma" / "params.npz")
+    assert all(np.array_equal(after[k], v) for k, v in params.items())
+
+
+def test_run_refuses_unknown_methods(tmp_path):
+    r = CliRunner().invoke(app, ["run", "--methods", "FCP,NOPE", "--out", str(tmp_path)])
+    assert r.exit_code == 2 and "unknown methods NOPE" in r.output
