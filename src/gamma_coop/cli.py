@@ -814,8 +814,8 @@ def vae_latent_plot(vae: Path = typer.Option(..., help="VAE directory"),
     humans = {spec: _load_data(spec, model.layout)[0] for spec in human_data.split(",") if spec}
     pop, _ = _load_agent(str(population or trajectories[0].meta["source"].partition(":")[2]))
     try:
-        png, groups = latent_picture(model, trajectories, humans, pop, [s for s in samplers.split(",") if s], out,
-                                     per_source=per_source, seed=seed)
+        png, groups = latent_picture(model, trajectories, humans, pop, [(model, s) for s in samplers.split(",") if s],
+                                     out, per_source=per_source, seed=seed)
     except ValueError as err:
         _fail(str(err))
     console.print(f"wrote {png}: {len(groups)} chunks from " + ", ".join(
@@ -861,6 +861,8 @@ def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR 
                          layout: str = _LAYOUT, preset: str = _PRESET, seed: int = _SEED,
                          seeds: int = typer.Option(1, min=1, help="independent Cooperators, trained together"),
                          steps: Optional[int] = _STEPS,
+                         envs: Optional[int] = typer.Option(None, min=1, help="parallel envs (default: the "
+                                                            "preset's; the paper's 200 need a GPU)"),
                          out: Path = typer.Option(Path("runs/cooperator"), help="output directory"),
                          resume: bool = _RESUME,
                          warmup_steps: int = typer.Option(0, min=0, help="self-play warm-up annealed to the partners "
@@ -878,8 +880,7 @@ def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR 
     try:
         PartnerSource.parse(partners)
         ppo = cooperator_config(preset, layout)
-        if steps is not None:
-            ppo = dataclasses.replace(ppo, total_steps=steps)
+        ppo = dataclasses.replace(ppo, total_steps=steps or ppo.total_steps, num_envs=envs or ppo.num_envs)
         job = CooperatorJob(name, layout, partners, ppo, seeds=seeds, seed=seed, warmup_steps=warmup_steps,
                             prioritised=prioritised, context_vae=str(zcond_vae) if zcond_vae else None)
         start = time.perf_counter()
@@ -934,8 +935,8 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
                      presets: str = typer.Option("quick,paper", help="networks to time: quick, paper"),
                      partners: str = typer.Option("self-play,population,vae", help="partner kinds to time"),
                      paper_envs: Optional[int] = typer.Option(None, min=1, help="envs for the paper network "
-                                                              "(default: 8 on a CPU, the paper's 200 on a GPU)"),
-                     calls: int = typer.Option(2, min=1, help="timed PPO updates per measurement"),
+                                                              "(default: 4 on a CPU, the paper's 200 on a GPU)"),
+                     calls: int = typer.Option(1, min=1, help="timed PPO updates per measurement"),
                      json_out: Optional[Path] = typer.Option(None, "--json", help="write the records")):
     """Cooperator-training env steps/s (partner inference + PPO) beside the env alone on the same batch."""
     import jax
@@ -948,7 +949,7 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
         _fail(f"--presets from {', '.join(PRESETS)}; --partners from {', '.join(PARTNERS)}")
     _env(layout, None)
     backend = jax.default_backend()
-    envs = {"quick": None, "paper": paper_envs or (8 if backend == "cpu" else 200)}
+    envs = {"quick": None, "paper": paper_envs or (4 if backend == "cpu" else 200)}
     records = []
     from gamma_coop.progress import track
     with track("cooperator training speed", len(preset_list) * len(partner_list), "runs", console=err_console) as update:

@@ -112,20 +112,27 @@ class Stages:
         self.count = 0
 
     def run(self, name: str, path: Path, config: dict, build: Callable[[Path, bool], None],
-            resumable: bool = True) -> Path:
+            resumable: bool = True, derived: bool = False) -> Path:
+        """derived: a cheap product of other stages (the figures), rebuilt when they change instead of refused."""
         record_path = self.out / "stages" / f"{name}.json"
         fp = fingerprint(config)
         self.count += 1
         if record_path.exists():
             record = json.loads(record_path.read_text())
-            if record["fingerprint"] != fp:
+            if record["fingerprint"] != fp and derived:
+                record_path.unlink()
+                shutil.rmtree(path, ignore_errors=True)
+            elif record["fingerprint"] != fp:
                 raise PipelineError(f"stage {name}: {path} was made with another configuration; use another --out "
                                     f"or delete {path} and {record_path}")
-            self.console.print(f"[dim]({self.count}) {name}: done before ({record['wall_s']:.0f} s), kept[/]")
-            self.records[name] = {**record, "cached": True}
-            return path
+            else:
+                self.console.print(f"[dim]({self.count}) {name}: done before ({record['wall_s']:.0f} s), kept[/]")
+                self.records[name] = {**record, "cached": True}
+                return path
         resume = False
-        if path.exists():
+        if path.exists() and derived:
+            shutil.rmtree(path)
+        elif path.exists():
             if not self.resume:
                 raise PipelineError(f"stage {name}: {path} holds an unfinished run; pass --resume to continue it")
             resume = resumable
@@ -355,15 +362,14 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
         path.mkdir(parents=True, exist_ok=True)
         if "fcp" in vae_dirs:
             vae = load_vae(vae_dirs["fcp"])
-            samplers = ["prior"]
+            partners = [(vae, "prior")]
             humans = {}
             if bc_dirs:
                 humans = {f"human:{s}": human.human_trajectories(s, cfg.layout) for s in ("train", "test")}
-            if "fcp-dft" in vae_dirs:  # the human-biased distribution, drawn with the fine-tuned model's z_bar
-                vae.manifest["samplers"] = load_vae(vae_dirs["fcp-dft"]).manifest["samplers"]
-                samplers.append("human")
+            if "fcp-dft" in vae_dirs:  # the human-biased partners: the fine-tuned decoder, z ~ N(z_bar, I)
+                partners.append((load_vae(vae_dirs["fcp-dft"]), "human"))
             latent_picture(vae, load_trajectories(out / "data" / "fcp" / "trajectories.npz"), humans,
-                           load_population(fcp_dir), samplers, path / "latent.png", seed=cfg.seed)
+                           load_population(fcp_dir), partners, path / "latent.png", seed=cfg.seed)
         coop = load_population(Path(results["methods"][best]["path"]))
         other_dir, which = (bc_dirs["test"], "all") if partner == "bc_test" else (fcp_dir, "heldout")
         env = Overcooked(coop.layout, coop.dynamics, horizon=coop.horizon)
@@ -372,6 +378,6 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
 
     config = {"best": best, "seed": best_seed, "partner": partner,
               "inputs": sorted(r["fingerprint"] for r in stages.records.values())}
-    stages.run("figures", figures, config, build, resumable=False)
+    stages.run("figures", figures, config, build, resumable=False, derived=True)
     return {"latent": str(figures / "latent.png") if (figures / "latent.png").exists() else None,
             "gif": str(figures / "best_cooperator.gif"), "gif_caption": f"{best} (seed {best_seed}) with {partner}"}

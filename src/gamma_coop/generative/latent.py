@@ -57,12 +57,12 @@ def plot_latents(xy: np.ndarray, groups: list[str], path: Path, title: str) -> P
     return path
 
 
-def latent_picture(vae: VAE, population_trajectories: list, humans: dict, population, samplers, out: Path, *,
+def latent_picture(vae: VAE, population_trajectories: list, humans: dict, population, partners, out: Path, *,
                    per_source: int = 40, seed: int = 0) -> tuple[Path, list[str]]:
-    """The Figure-1 PNG: encoder means of chunks of the population's members (labelled by checkpoint kind),
-    of each human data set (humans: label -> trajectories), and of VAE partners drawn from each sampler
-    playing with the population's training members. Returns the PNG and the label of every point.
-    Raises ValueError for an unknown sampler."""
+    """The Figure-1 PNG: encoder means (of `vae`'s encoder) of chunks of the population's members (labelled by
+    checkpoint kind), of each human data set (humans: label -> trajectories), and of VAE partners playing with
+    the population's training members, partners = [(VAE, sampler name)] (e.g. the fine-tuned model with its
+    "human" sampler). Returns the PNG and the label of every point. Raises ValueError for an unknown sampler."""
     import jax
 
     from gamma_coop.data.collect import played_trajectories
@@ -82,8 +82,8 @@ def latent_picture(vae: VAE, population_trajectories: list, humans: dict, popula
         add(trajs, lambda meta, p, label=label: label)
     env = Overcooked(population.layout, population.dynamics, horizon=population.horizon)
     members = Agent(*population.partner("train"))
-    for name in samplers:
-        partner = Agent(*vae_agent(vae, (name,)))
+    for model, name in partners:
+        partner = Agent(*vae_agent(model, (name,)))
         ids = np.stack([np.arange(per_source) % members.partner.num_identities, np.zeros(per_source, int)], 1)
         played = played_trajectories(env, members, partner, ids, jax.random.PRNGKey(seed + 7),
                                      lambda row, name=name: {"sampler": name})
