@@ -60,7 +60,7 @@ def test_self_play_episodes_replace_partner_episodes():
 
 def test_prioritised_schedule_draws_the_worst_partners_most():
     job = CooperatorJob("MEP", "cramped_room", "population:x", TINY, seeds=2, prioritised=True)
-    schedule = partner_schedule(job, 3)
+    schedule = partner_schedule(job)
     partner = mix_partners([constant_partner(STAY)] * 3)
     trainer = make_trainer(TINY, Overcooked("cramped_room"), Scenario((EnvKind("coop", partner=True),)), partner)
     params = (jnp.zeros((1, 1)),) * 3

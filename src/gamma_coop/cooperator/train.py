@@ -99,7 +99,7 @@ def self_play_prob(env_steps: int, warmup_steps: int) -> float:
     return float(np.clip(1.0 - env_steps / warmup_steps, 0.0, 1.0)) if warmup_steps else 0.0
 
 
-def partner_schedule(job: CooperatorJob, num_partners: int):
+def partner_schedule(job: CooperatorJob):
     """before_call hook: the warm-up's self-play share, and MEP's prioritised partner distribution."""
     steps_per_call = job.ppo.steps_per_update * job.ppo.updates_per_call
 
@@ -131,7 +131,7 @@ def train_cooperator(job: CooperatorJob, out: Path, resume: bool = False,
         context = online_encoder(load_vae(Path(job.context_vae)))
         extra = {"context": {"vae": str(Path(job.context_vae).resolve()), "size": context.size}}
     trainer = make_trainer(job.ppo, env, Scenario((EnvKind("cooperator", partner=True),)), partner, context=context)
-    schedule = partner_schedule(job, partner.num_identities)
+    schedule = partner_schedule(job)
 
     def before_call(runner, call, history):
         runner, _, _ = schedule(runner, call, history)
