@@ -11,7 +11,7 @@ oracle = pytest.importorskip("oracle")
 
 TWO_PLAYER = [n for n in layout_names() if load_layout(n).num_players == 2]
 STEPS = 6_000         # on the paper's layouts, both dynamics
-OTHER_STEPS = 2_000   # on the other shipped layouts (new dynamics): same rules, keeps CI near its budget
+OTHER_STEPS = 4_000   # on the other shipped layouts (new dynamics): same rules, keeps CI near its budget
 EPISODE = 400
 # Interact-heavy random actions make pickups, drops, pots and collisions frequent.
 ACTION_P = np.array([0.14, 0.14, 0.14, 0.14, 0.08, 0.36])
