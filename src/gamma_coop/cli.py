@@ -961,7 +961,7 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
                   "compile s", title=f"Cooperator training on {layout} ({backend}; {calls} timed updates each)")
     for r in records:
         table.add_row(r.net, r.partner, f"{r.num_envs} x {r.num_steps}", f"{r.steps_per_s:,.0f}",
-                      f"{r.env_steps_per_s:,.0f}", f"{r.ratio:.3f}", f"{r.compile_s:.1f}")
+                      f"{r.env_steps_per_s:,.0f}", f"{r.ratio:.2g}", f"{r.compile_s:.1f}")
     console.print(table)
     if json_out:
         json_out.parent.mkdir(parents=True, exist_ok=True)
