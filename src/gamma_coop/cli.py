@@ -952,7 +952,8 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
     envs = {"quick": None, "paper": paper_envs or (4 if backend == "cpu" else 200)}
     records = []
     from gamma_coop.progress import track
-    with track("cooperator training speed", len(preset_list) * len(partner_list), "runs", console=err_console) as update:
+    runs = len(preset_list) * len(partner_list)
+    with track("cooperator training speed", runs, "runs", console=err_console) as update:
         for preset in preset_list:
             for partner in partner_list:
                 records.append(time_cooperator(preset, partner, layout, envs[preset], calls))

@@ -36,6 +36,18 @@ class Method:
     base: Optional[str] = None  # X of "X+GAMMA": the hypothesis X+GAMMA > X
 
     @property
+    def source(self) -> tuple[str, str]:
+        """("population" | "bc" | "vae", which): "population:mep" -> ("population", "mep")."""
+        kind, _, which = self.partners.partition(":")
+        return kind, which
+
+    @property
+    def population(self) -> Optional[str]:
+        """The population whose members (or whose dataset's VAE) it trains with; None for human-data partners."""
+        kind, which = self.source
+        return None if kind == "bc" or which == "human" else which.split("-")[0]
+
+    @property
     def needs_human(self) -> bool:
         return self.partners in ("bc", "vae:human", "vae:fcp-dft", "vae:fcp-fft")
 
@@ -76,7 +88,7 @@ class RunConfig:
     bc_epochs: int = 100                 # at most (early stopping)
     cooperator_steps: Optional[int] = None  # None: the preset's
     warmup_steps: Optional[int] = None   # PPO-BC's self-play warm-up (None: a fifth of the Cooperator's steps)
-    mep_prioritised: bool = False        # MEP's prioritised partner sampling (else uniform, like most reimplementations)
+    mep_prioritised: bool = False        # MEP's prioritised partner sampling (else uniform, as most reimplementations)
     eval_episodes: int = 48              # per seat, per seed, per evaluation partner (final parameters)
     curve_episodes: int = 8              # the same at each learning-curve point
     curve_points: int = 6
@@ -168,11 +180,10 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
     if not methods:
         raise PipelineError("no method left to run")
 
-    populations = {"fcp"} | {s.partners.split(":")[1].split("-")[0] for s in methods.values()
-                             if s.partners.startswith(("population:", "vae:")) and "human" not in s.partners}
+    populations = {"fcp"} | {s.population for s in methods.values() if s.population}
     pop_dirs = {p: _population_stage(stages, cfg, out, p) for p in sorted(populations)}
     bc_dirs = _bc_stages(stages, cfg, out) if has_human else {}
-    needed_vaes = {s.partners.split(":")[1] for s in methods.values() if s.partners.startswith("vae:")}
+    needed_vaes = {which for kind, which in (s.source for s in methods.values()) if kind == "vae"}
     vae_dirs = {}
     for source in sorted({v.split("-")[0] for v in needed_vaes}):
         data = (_dataset_stage(stages, cfg, out, source, pop_dirs[source]) if source != "human" else None)
@@ -306,7 +317,7 @@ def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec
     ppo = cooperator_config(cfg.preset, cfg.layout)
     if cfg.cooperator_steps is not None:
         ppo = dataclasses.replace(ppo, total_steps=cfg.cooperator_steps)
-    kind, _, which = spec.partners.partition(":")
+    kind, which = spec.source
     upstream = {"population": f"population-{which}", "bc": "bc-train", "vae": f"vae-{which}"}[kind]
     if kind == "population":
         source = f"population:{pop_dirs[which]}"

@@ -264,8 +264,9 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         seat, ids, pstate, switch, self_play = new_episodes(k_ep, fields, partner_params, jnp.ones(E, bool))
         return Runner(params=params, opt_state=optimizer.init(params), env_state=env_state,
                       hidden=jnp.zeros((E, 2, H)), first=jnp.ones(E, bool), seat=seat, partner_id=ids,
-                      partner_state=pstate, context=fresh_context(), switch=switch, ep_return=jnp.zeros(E), ep_shaped=jnp.zeros(E),
-                      partner_probs=probs, self_play=self_play, self_play_prob=jnp.zeros(()), value_stats=jnp.array([0.0, 0.0, 0.0]), key=k_run,
+                      partner_state=pstate, context=fresh_context(), switch=switch, ep_return=jnp.zeros(E),
+                      ep_shaped=jnp.zeros(E), partner_probs=probs, self_play=self_play, self_play_prob=jnp.zeros(()),
+                      value_stats=jnp.array([0.0, 0.0, 0.0]), key=k_run,
                       update=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32))
 
     # ----------------------------------------------------------------------------------- rollout
