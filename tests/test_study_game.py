@@ -95,9 +95,10 @@ def test_a_late_agent_stays_and_never_blocks_the_tick(engine):
         deadline = time.monotonic() + 5
         while seat._pending is not None and not seat._pending.done() and time.monotonic() < deadline:
             time.sleep(0.01)
+        assert agent.calls == 1                      # no second computation was queued while one was running
         game.tick()                                  # the action computed meanwhile is played now
         assert steps[-1] == (STAY, INTERACT) and game.agent_late_steps == 3
-        assert agent.calls == 1                      # no second computation was queued while one was running
+        assert seat._pending is not None             # and the next one starts (it may already have run)
 
 
 def test_ticks_keep_to_absolute_deadlines(engine):
