@@ -286,3 +286,16 @@ def test_jit_and_vmap():
     states, rewards, info = jax.jit(jax.vmap(env.step))(jax.random.split(jax.random.PRNGKey(1), 8), states, actions)
     assert rewards.shape == (8,) and info["shaped_reward"].shape == (8, 2)
     assert jax.jit(jax.vmap(env.lossless_obs))(states).shape == (8, 2, 8, 5, 26)
+
+
+def test_equal_games_are_one_static_argument():
+    """Jitted code takes the env as a static argument: a second instance of the same game must reuse the
+    compiled program; another horizon, dynamics or layout is another game."""
+    a, b = Overcooked("cramped_room"), Overcooked("cramped_room")
+    assert a == b and hash(a) == hash(b)
+    assert a != Overcooked("cramped_room", horizon=100) and a != Overcooked("cramped_room", dynamics="new")
+    assert a != Overcooked("asymmetric_advantages") and a != Overcooked("cramped_room", random_start_pos=True)
+    reset = jax.jit(lambda env, key: env.reset(key), static_argnums=0)
+    reset(a, jax.random.PRNGKey(0))
+    reset(b, jax.random.PRNGKey(1))
+    assert reset._cache_size() == 1

@@ -631,6 +631,8 @@ def train_vae_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, 
                   out: Path = typer.Option(Path("runs/vae"), help="output directory"), preset: str = _PRESET,
                   epochs: Optional[int] = typer.Option(None, min=1, help="default: the preset's"),
                   kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served (32)"),
+                  beta_end: Optional[float] = typer.Option(None, min=0.0, help="the KL weight reached at the last "
+                                                           "epoch (annealed from 0.01; default 1)"),
                   seed: int = _SEED, resume: bool = _RESUME):
     """Train the GAMMA VAE (ELBO, beta 0.01 -> 1, KL-target model selection) on joint trajectories."""
     from gamma_coop.generative.presets import vae_config
@@ -639,7 +641,8 @@ def train_vae_cmd(data: str = _DATA, layout: Optional[str] = typer.Option(None, 
     _check_preset(preset)
     trajectories, source = _load_data(data, layout, split)
     try:
-        cfg = vae_config(preset, trajectories[0].layout, epochs=epochs, kl_target=kl_target, seed=seed)
+        cfg = vae_config(preset, trajectories[0].layout, epochs=epochs, kl_target=kl_target, beta_end=beta_end,
+                         seed=seed)
         vae = train_vae(_sequences(trajectories), cfg, out, source=source, resume=resume, console=err_console,
                         extra={"data_selection": {"spec": data, "layout": layout, "split": split}})
     except (CheckpointError, ValueError) as err:

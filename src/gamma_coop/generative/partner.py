@@ -20,7 +20,7 @@ from gamma_coop.partners.base import Partner
 
 
 @functools.lru_cache(maxsize=None)
-def vae_partner(net: VAEConfig, num_samplers: int = 1, temperature: float = 1.0, name: str = "vae") -> Partner:
+def vae_partner(net: VAEConfig, num_samplers: int = 1, temperature: float = 1.0) -> Partner:
     decoder = Decoder(net)
 
     def init(params, key):
@@ -36,7 +36,7 @@ def vae_partner(net: VAEConfig, num_samplers: int = 1, temperature: float = 1.0,
     def select(params, index):  # one decoder for every identity; the samplers are stacked
         return {"decoder": params["decoder"], "mean": params["mean"][index], "std": params["std"][index]}
 
-    return Partner(name, num_samplers, init, act, net.obs, select)
+    return Partner("vae", num_samplers, init, act, net.obs, select)
 
 
 def vae_agent(vae: VAE, samplers=("prior",), temperature: float = 1.0) -> tuple[Partner, dict]:
@@ -44,5 +44,5 @@ def vae_agent(vae: VAE, samplers=("prior",), temperature: float = 1.0) -> tuple[
     means, stds = zip(*(vae.sampler(s) for s in samplers))
     params = {"decoder": vae.params["decoder"], "mean": jnp.asarray(np.stack(means)),
               "std": jnp.asarray(np.stack(stds))}
-    name = f"vae:{vae.path.name if vae.path else 'vae'}:{'+'.join(samplers)}"
-    return vae_partner(vae.net, len(samplers), float(temperature), name), params
+    # cached by net: decoders of one net share a Partner, hence one compiled rollout
+    return vae_partner(vae.net, len(samplers), float(temperature)), params

@@ -76,6 +76,10 @@ class Overcooked:
             raise ValueError(f"layout {layout.name!r}: the old dynamics need every order to have 3 ingredients")
         self.layout, self.dynamics, self.horizon = layout, dynamics, int(horizon)
         self.random_start_pos, self.random_object_prob = bool(random_start_pos), float(random_object_prob)
+        # Jitted functions take the env as a static argument: equal games must compare (and hash) equal, or
+        # every new instance of the same game would compile everything again.
+        self._identity = (layout.name, layout.grid, repr(layout.spec), self.dynamics, self.horizon,
+                          self.random_start_pos, self.random_object_prob)
         self.width, self.height = layout.width, layout.height
         self.num_cells = self.width * self.height
 
@@ -115,6 +119,12 @@ class Overcooked:
             self._layout_start = state_from_oai_dict(self, layout.start_state)
         else:
             self._layout_start = None
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Overcooked) and self._identity == other._identity
+
+    def __hash__(self) -> int:
+        return hash(self._identity)
 
     def cell(self, xy: jax.Array) -> jax.Array:
         """Cell index of (x, y) positions [..., 2]."""
