@@ -37,9 +37,11 @@ def test_collect_bc_vae_finetune_eval(tmp_path):
     assert r.exit_code == 0, r.output
     assert json.loads((tmp_path / "bc" / "manifest.json").read_text())["method"] == "bc"
     r = runner.invoke(app, ["train", "vae", "--data", str(data), "--epochs", "2", "--kl-target", "150",
-                            "--out", str(tmp_path / "vae")])
+                            "--beta-end", "0.5", "--out", str(tmp_path / "vae")])
     assert r.exit_code == 0, r.output
     assert "KL target" in r.output
+    betas = [line.split(",")[1] for line in (tmp_path / "vae" / "metrics.csv").read_text().splitlines()[1:]]
+    assert [float(b) for b in betas] == [0.01, 0.5]  # annealed from 0.01 to --beta-end
     r = runner.invoke(app, ["vae", "eval", "--vae", str(tmp_path / "vae"), "--data", str(data),
                             "--bc", str(tmp_path / "bc"), "--samplers", "prior", "--samples", "2"])
     assert r.exit_code == 0, r.output
