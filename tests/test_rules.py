@@ -295,7 +295,15 @@ def test_equal_games_are_one_static_argument():
     assert a == b and hash(a) == hash(b)
     assert a != Overcooked("cramped_room", horizon=100) and a != Overcooked("cramped_room", dynamics="new")
     assert a != Overcooked("asymmetric_advantages") and a != Overcooked("cramped_room", random_start_pos=True)
-    reset = jax.jit(lambda env, key: env.reset(key), static_argnums=0)
+    traced = []
+
+    def reset(env, key):
+        traced.append(env)  # runs only while tracing, i.e. once per compilation
+        return env.reset(key)
+
+    reset = jax.jit(reset, static_argnums=0)
     reset(a, jax.random.PRNGKey(0))
     reset(b, jax.random.PRNGKey(1))
-    assert reset._cache_size() == 1
+    assert len(traced) == 1
+    reset(Overcooked("cramped_room", horizon=100), jax.random.PRNGKey(2))
+    assert len(traced) == 2
