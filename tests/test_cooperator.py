@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gamma_coop.cooperator.train import CooperatorJob, PartnerSource, partner_schedule, self_play_prob
-from gamma_coop.cooperator.zcond import online_encoder
+from gamma_coop.cooperator.zcond import online_encoder, zcond_partner
 from gamma_coop.evaluation import Agent, play
 from gamma_coop.generative.vae import VAE
 from gamma_coop.nets import NetConfig
@@ -83,14 +83,14 @@ def _tiny_vae():
 def test_online_inference_equals_the_encoder_on_the_history():
     """Feeding the partner's steps one by one gives, after each step, q's mean over the history so far."""
     vae = _tiny_vae()
-    context = online_encoder(vae)
+    context = online_encoder(vae.net)
     rng = np.random.default_rng(0)
     obs = jnp.asarray(rng.normal(size=(1, 7, 96)), jnp.float32)
     actions = jnp.asarray(rng.integers(0, 6, (1, 7)), jnp.int32)
     state = context.init()
     np.testing.assert_array_equal(context.features(state), np.zeros(3))  # nothing seen: the prior's mean
     for t in range(7):
-        state = context.update(state, obs[0, t], actions[0, t])
+        state = context.update(vae.params["encoder"], state, obs[0, t], actions[0, t])
         mean, _ = encode(vae.net, vae.params["encoder"], obs[:, :t + 1], actions[:, :t + 1], jnp.ones((1, t + 1), bool))
         np.testing.assert_allclose(context.features(state), mean[0], rtol=1e-5, atol=1e-6)
 
@@ -120,12 +120,38 @@ def test_rollout_lets_a_partner_hear_the_other_players_last_action():
 
 def test_zconditioned_trainer_runs_and_feeds_the_encoder_the_partners_steps():
     vae = _tiny_vae()
-    context = online_encoder(vae)
+    context = online_encoder(vae.net)
     partner = constant_partner(INTERACT)
     trainer = make_trainer(TINY, Overcooked("cramped_room"), Scenario((EnvKind("coop", partner=True),)), partner,
-                           context=context)
+                           context=context, context_params=vae.params["encoder"])
     runner = jax.jit(trainer.init)(jax.random.PRNGKey(0), jnp.zeros((1, 1)))
     runner, _ = jax.jit(trainer.train)(runner, jnp.zeros((1, 1)), None)
     # slot A watches slot B (the partner); after a rollout its estimate is q's mean over the partner's steps
     z = np.asarray(runner.context[1])[:, 0]
     assert z.shape == (TINY.num_envs, 3) and np.all(np.isfinite(z)) and np.any(z != 0)
+
+
+def test_zconditioned_cooperator_plays_as_a_partner_with_its_encoder_params_as_an_argument():
+    """One Partner per network shape (so loading another Cooperator reuses the compiled rollout), and the
+    encoder's params are read at play time: other params, other inferred z, other actions."""
+    vae = _tiny_vae()
+    env = Overcooked("cramped_room", horizon=40)
+    trainer = make_trainer(TINY, env, Scenario((EnvKind("coop", partner=True),)), constant_partner(INTERACT),
+                           context=online_encoder(vae.net), context_params=vae.params["encoder"])
+    policy = jax.jit(trainer.init)(jax.random.PRNGKey(0), jnp.zeros((1, 1))).params
+    policy["params"]["Dense_0"]["kernel"] = policy["params"]["Dense_0"]["kernel"] * 1000  # PPO's init: logits ~ 0
+    policy = jax.tree.map(lambda p: p[None], policy)
+    partner = zcond_partner(trainer.net.cfg, 1, online_encoder(vae.net))
+    assert partner is zcond_partner(trainer.net.cfg, 1, online_encoder(_tiny_vae().net))
+    # an encoder whose estimate is far from the first one's, so the policy's inputs differ clearly
+    other_encoder = jax.tree.map(lambda x: x, vae.params["encoder"])
+    other_encoder["params"]["Dense_0"]["bias"] = other_encoder["params"]["Dense_0"]["bias"] + 50.0
+
+    def actions(encoder_params):
+        cooperator = Agent(partner, {"policy": policy, "context": encoder_params})
+        _, _, (_, joint) = play(env, cooperator, Agent(constant_partner(INTERACT), jnp.zeros((1, 1))),
+                                np.zeros((4, 2), int), jax.random.PRNGKey(2), record=True)
+        return np.asarray(joint)[:, :, 0]
+
+    np.testing.assert_array_equal(actions(vae.params["encoder"]), actions(vae.params["encoder"]))
+    assert not np.array_equal(actions(vae.params["encoder"]), actions(other_encoder))

@@ -126,11 +126,13 @@ def train_cooperator(job: CooperatorJob, out: Path, resume: bool = False,
     out = Path(out)
     partner, partner_params, info = PartnerSource.parse(job.source).load(job.layout, job.temperature)
     env = Overcooked(job.layout, info["dynamics"], horizon=job.ppo.horizon)
-    context, extra = None, {}
+    context, context_params, extra = None, None, {}
     if job.context_vae:
-        context = online_encoder(load_vae(Path(job.context_vae)))
+        vae = load_vae(Path(job.context_vae))
+        context, context_params = online_encoder(vae.net), vae.params["encoder"]
         extra = {"context": {"vae": str(Path(job.context_vae).resolve()), "size": context.size}}
-    trainer = make_trainer(job.ppo, env, Scenario((EnvKind("cooperator", partner=True),)), partner, context=context)
+    trainer = make_trainer(job.ppo, env, Scenario((EnvKind("cooperator", partner=True),)), partner, context=context,
+                           context_params=context_params)
     schedule = partner_schedule(job)
 
     def before_call(runner, call, history):

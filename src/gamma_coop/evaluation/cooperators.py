@@ -43,7 +43,7 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
     pop = load_population(Path(path))
     env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
     seeds = len(pop.members)
-    coop_partner, _ = pop.partner("all")
+    coop_partner, final_params = pop.partner("all")
     snapshots = sorted((Path(path) / "train" / "snapshots").glob("*.npz"))
     ppo = pop.manifest["config"]["ppo"]
     steps_per_call = ppo["num_envs"] * ppo["num_steps"] * ppo["updates_per_call"]
@@ -51,7 +51,7 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
     curve = {"env_steps": [], **{name: [] for name in evaluators}}
     with track(f"evaluate {path.name}", len(snapshots) + 1, "checkpoints", console=console) as update:
         for i, snap in enumerate(snapshots):
-            params, _ = load_snapshot(snap, pop.params)
+            _, params = pop.partner("all", params=load_snapshot(snap, pop.params)[0])
             curve["env_steps"].append(int(snap.stem) * steps_per_call)
             for j, (name, (partner, pparams)) in enumerate(evaluators.items()):
                 r = seed_returns(env, Agent(coop_partner, params), seeds, Agent(partner, pparams),
@@ -61,7 +61,7 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
         final = {}
         rounds = -(-episodes // curve_episodes)  # batches of the curve's shape: no new compilation
         for j, (name, (partner, pparams)) in enumerate(evaluators.items()):
-            r = [seed_returns(env, Agent(coop_partner, pop.params), seeds, Agent(partner, pparams),
+            r = [seed_returns(env, Agent(coop_partner, final_params), seeds, Agent(partner, pparams),
                               partner.num_identities, curve_episodes, jax.random.fold_in(key, 10**6 + 100 * j + k))
                  for k in range(rounds)]
             final[name] = np.mean(r, 0).tolist()

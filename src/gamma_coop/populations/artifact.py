@@ -51,17 +51,19 @@ class Population:
                 if which == "all" or (m.heldout if which == "heldout" else not m.heldout)]
         return np.asarray(keep, np.int64)
 
-    def partner(self, which: str = "all", greedy: bool = False) -> tuple[Partner, object]:
-        """(Partner, params) over the chosen members, identities 0..k-1 in manifest order."""
+    def partner(self, which: str = "all", greedy: bool = False, params=None) -> tuple[Partner, object]:
+        """(Partner, params) over the chosen members, identities 0..k-1 in manifest order; `params` replaces the
+        members' final params (a training snapshot, for learning curves)."""
         idx = self.indices(which)
         if len(idx) == 0:
             raise ValueError(f"{self.path}: the population has no {which} members")
-        params = jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params)
+        params = jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params if params is None else params)
         if "context" in self.manifest:  # a z-conditioned Cooperator: it infers its partner's z with a VAE
             from gamma_coop.cooperator.zcond import online_encoder, zcond_partner
             from gamma_coop.generative.vae import load_vae
-            context = online_encoder(load_vae(Path(self.manifest["context"]["vae"])))
-            return zcond_partner(self.net, len(idx), context), params
+            vae = load_vae(Path(self.manifest["context"]["vae"]))
+            return (zcond_partner(self.net, len(idx), online_encoder(vae.net)),
+                    {"policy": params, "context": vae.params["encoder"]})
         # named by method, not by path: equal members of different artifacts share one Partner, hence one
         # compiled rollout (the pipeline evaluates a dozen Cooperators in one process)
         return policy_partner(self.net, len(idx), greedy, name=self.method,

@@ -177,11 +177,11 @@ class Trainer:
 
 def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(),
                  partner: Optional[Partner] = None,
-                 reward_bonus: Optional[Callable] = None, context=None) -> Trainer:
+                 reward_bonus: Optional[Callable] = None, context=None, context_params=None) -> Trainer:
     """Build the pure init/train functions of one run.
 
-    context (a `gamma_coop.cooperator.zcond.Context`) makes a z-conditioned learner: each slot's policy also
-    reads context.features of what the other slot's player has done this episode.
+    context (a `gamma_coop.cooperator.zcond.Context`, with its `context_params`) makes a z-conditioned learner:
+    each slot's policy also reads context.features of what the other slot's player has done this episode.
 
     reward_bonus(bonus_params, obs [N, ...], actions [N]) -> [N] is added to every learner transition's reward
     (MEP's population entropy); `bonus_params` is an argument of `train`, so it can change every call.
@@ -325,7 +325,8 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
             if context.obs not in obs_cache:
                 obs_cache[context.obs] = observe(env, context.obs, states)
             other_obs = by_slot(obs_cache[context.obs], runner.seat)[:, ::-1]
-            context_state = per_slot(context.update)(context_state, other_obs, action[:, ::-1])
+            update = lambda state, o, a: context.update(context_params, state, o, a)
+            context_state = per_slot(update)(context_state, other_obs, action[:, ::-1])
         next_states, _, info = jax.vmap(train_env.step_autoreset)(jax.random.split(k_env, E), states, joint)
         done = info["done"]
         team_sparse = info["sparse_reward"].sum(-1)
