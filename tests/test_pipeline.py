@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from gamma_coop.cli import app
 from gamma_coop.evaluation.report import write_report
-from gamma_coop.pipeline import PipelineError, RunConfig, run_pipeline
+from gamma_coop.pipeline import METHODS, PipelineError, RunConfig, run_pipeline, vae_origin
 
 TINY = dict(layout="cramped_room", methods=("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA-HA-DFT", "FCP+GAMMA-Z"), seeds=2,
             fcp_seeds=2, heldout=1, population_steps=1, dataset_episodes=8, vae_epochs=1, vae_width=16,
@@ -54,3 +54,10 @@ def test_tiny_pipeline_end_to_end(tmp_path):
 def test_run_refuses_unknown_methods(tmp_path):
     r = CliRunner().invoke(app, ["run", "--methods", "FCP,NOPE", "--out", str(tmp_path)])
     assert r.exit_code == 2 and "unknown methods NOPE" in r.output
+
+
+def test_methods_name_the_population_and_vae_they_train_with():
+    assert vae_origin("fcp-dft") == ("fcp", "dft") and vae_origin("mep") == ("mep", None)
+    assert METHODS["GAMMA-HA-FFT"].population == "fcp" and METHODS["MEP+GAMMA"].population == "mep"
+    assert METHODS["PPO-BC+GAMMA"].population is None and METHODS["PPO-BC"].population is None
+    assert METHODS["GAMMA-HA-DFT"].needs_human and not METHODS["FCP+GAMMA-Z"].needs_human

@@ -45,11 +45,17 @@ class Method:
     def population(self) -> Optional[str]:
         """The population whose members (or whose dataset's VAE) it trains with; None for human-data partners."""
         kind, which = self.source
-        return None if kind == "bc" or which == "human" else which.split("-")[0]
+        return None if kind == "bc" or which == "human" else vae_origin(which)[0]
 
     @property
     def needs_human(self) -> bool:
         return self.partners in ("bc", "vae:human", "vae:fcp-dft", "vae:fcp-fft")
+
+
+def vae_origin(which: str) -> tuple[str, Optional[str]]:
+    """A VAE's training data and its fine-tuning on human data, if any: "fcp-dft" -> ("fcp", "dft")."""
+    source, _, mode = which.partition("-")
+    return source, mode or None
 
 
 METHODS = {
@@ -185,7 +191,7 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
     bc_dirs = _bc_stages(stages, cfg, out) if has_human else {}
     needed_vaes = {which for kind, which in (s.source for s in methods.values()) if kind == "vae"}
     vae_dirs = {}
-    for source in sorted({v.split("-")[0] for v in needed_vaes}):
+    for source in sorted({vae_origin(v)[0] for v in needed_vaes}):
         data = (_dataset_stage(stages, cfg, out, source, pop_dirs[source]) if source != "human" else None)
         vae_dirs[source] = _vae_stage(stages, cfg, out, source, data)
     for mode in ("dft", "fft"):
@@ -324,7 +330,7 @@ def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec
     elif kind == "bc":
         source = f"population:{bc_dirs['train']}"
     else:
-        source = f"vae:{vae_dirs[which]}:{'human' if which.endswith(('dft', 'fft')) else 'prior'}"
+        source = f"vae:{vae_dirs[which]}:{'human' if vae_origin(which)[1] else 'prior'}"
     job = CooperatorJob(name, cfg.layout, source, ppo, seeds=cfg.seeds, seed=cfg.seed,
                         warmup_steps=(cfg.warmup_steps if cfg.warmup_steps is not None else ppo.total_steps // 5)
                         if kind == "bc" else 0,
