@@ -2,7 +2,7 @@
 
 from typer.testing import CliRunner
 
-from gamma_coop.cli import app
+from gamma_coop.cli import app, compilation_cache_dir
 
 runner = CliRunner()
 
@@ -24,3 +24,10 @@ def test_eval_needs_two_agents_and_real_populations(tmp_path):
     assert r.exit_code == 2 and "give --a and --b" in _err(r)
     r = runner.invoke(app, ["eval", "crossplay", str(tmp_path)])
     assert r.exit_code == 2 and "not a population" in _err(r)
+
+
+def test_compiled_programs_are_kept_where_the_user_says(tmp_path):
+    assert compilation_cache_dir({"XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "gamma-coop" / "xla"
+    assert compilation_cache_dir({}).parts[-3:] == (".cache", "gamma-coop", "xla")
+    assert compilation_cache_dir({"JAX_COMPILATION_CACHE_DIR": str(tmp_path)}) is None  # JAX reads it itself
+    assert compilation_cache_dir({"JAX_ENABLE_COMPILATION_CACHE": "false"}) is None

@@ -31,6 +31,26 @@ app.command("play")(play)
 bench_app.command("study")(bench_study)
 
 console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
+
+
+def compilation_cache_dir(environ) -> Optional[Path]:
+    """Where `gamma` keeps compiled XLA programs between runs; None when JAX's own variables decide (a directory
+    in JAX_COMPILATION_CACHE_DIR, or JAX_ENABLE_COMPILATION_CACHE=false to compile afresh every time)."""
+    if "JAX_COMPILATION_CACHE_DIR" in environ or environ.get("JAX_ENABLE_COMPILATION_CACHE", "").lower() in (
+            "0", "false"):
+        return None
+    return Path(environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gamma-coop" / "xla"
+
+
+@app.callback()
+def _keep_compiled_programs(ctx: typer.Context):
+    # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
+    # cache keys on the program, so results are unchanged. Not for benchmarks: they report compile times.
+    import os
+    path = compilation_cache_dir(os.environ)
+    if path is not None and ctx.invoked_subcommand != "bench":
+        import jax
+        jax.config.update("jax_compilation_cache_dir", str(path))
 err_console = Console(stderr=True, soft_wrap=True)
 
 
