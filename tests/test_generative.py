@@ -12,7 +12,7 @@ from gamma_coop.data import load_trajectories, replay_states, save_trajectories
 from gamma_coop.data.collect import collect, pair_schedule
 from gamma_coop.data.sequences import Replayer, covering_windows, random_windows, to_sequences
 from gamma_coop.evaluation import Agent, play
-from gamma_coop.generative.adapt import finetune, marginal_log_likelihood
+from gamma_coop.generative.adapt import encode_windows, finetune, marginal_log_likelihood
 from gamma_coop.generative.partner import vae_agent
 from gamma_coop.generative.vae import (VAETrainConfig, elbo_terms, gaussian_kl, load_vae, select_epochs,
                                        train_vae)
@@ -125,6 +125,20 @@ def test_masked_steps_do_not_change_the_posterior():
     short = encode(TINY, params["encoder"], obs[:, :4], actions[:, :4], jnp.ones((1, 4), bool))[0]
     padded = encode(TINY, params["encoder"], obs, actions, jnp.array([[1, 1, 1, 1, 0, 0]], bool))[0]
     np.testing.assert_allclose(np.asarray(short), np.asarray(padded), atol=1e-6)
+
+
+def test_windows_are_encoded_in_padded_batches_with_the_same_means(dataset):
+    from gamma_coop.generative.vae import VAE
+    from gamma_coop.nets.vae import encode
+    seqs = to_sequences(dataset)
+    params = init_vae(TINY, jax.random.PRNGKey(1), jnp.zeros(96))
+    vae = VAE(None, "cramped_room", "old", 150, TINY, params, {})
+    replay = Replayer(seqs, "featurized", 20)
+    windows = random_windows(np.random.default_rng(0), seqs, 20)[:7]
+    means = encode_windows(vae, replay, windows, batch=4)  # batches of 4 and 3 + 1 repeat
+    assert means.shape == (7, TINY.latent)
+    np.testing.assert_allclose(means, np.asarray(encode(TINY, params["encoder"], *replay(windows))[0]), atol=1e-5)
+    assert encode_windows(vae, replay, windows[:0]).shape == (0, TINY.latent)
 
 
 def test_kl_target_selection_by_hand():

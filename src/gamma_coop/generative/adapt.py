@@ -64,9 +64,15 @@ def human_latents(vae: VAE, seqs: Sequences, chunks: int, seed: int = 0, chunk: 
 
 
 def encode_windows(vae: VAE, replay: Replayer, windows: np.ndarray, batch: int = 256) -> np.ndarray:
-    out = [np.asarray(_posterior_mean(vae.net, vae.params["encoder"], replay(windows[i:i + batch])))
-           for i in range(0, len(windows), batch)]
-    return np.concatenate(out)
+    """Posterior means of the windows, in batches of one shape (the last one padded with repeats), so a new
+    number of windows does not compile the encoder again."""
+    n = len(windows)
+    if n == 0:
+        return np.zeros((0, vae.net.latent), np.float32)
+    padded = np.concatenate([windows, np.repeat(windows[-1:], -n % batch, 0)])
+    out = [np.asarray(_posterior_mean(vae.net, vae.params["encoder"], replay(padded[i:i + batch])))
+           for i in range(0, len(padded), batch)]
+    return np.concatenate(out)[:n]
 
 
 @functools.partial(jax.jit, static_argnums=0)
