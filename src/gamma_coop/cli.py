@@ -31,6 +31,7 @@ app.command("play")(play)
 bench_app.command("study")(bench_study)
 
 console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
+err_console = Console(stderr=True, soft_wrap=True)
 
 
 def compilation_cache_dir(environ) -> Optional[Path]:
@@ -51,7 +52,6 @@ def _keep_compiled_programs(ctx: typer.Context):
     if path is not None and ctx.invoked_subcommand != "bench":
         import jax
         jax.config.update("jax_compilation_cache_dir", str(path))
-err_console = Console(stderr=True, soft_wrap=True)
 
 
 def _fail(message: str) -> None:
