@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -47,11 +48,10 @@ def compilation_cache_dir(environ) -> Optional[Path]:
 def _keep_compiled_programs(ctx: typer.Context):
     # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
     # cache keys on the program, so results are unchanged. Not for benchmarks: they report compile times.
-    import os
+    # Set in the environment, which JAX reads when first imported: commands that never use JAX do not import it.
     path = compilation_cache_dir(os.environ)
     if path is not None and ctx.invoked_subcommand != "bench":
-        import jax
-        jax.config.update("jax_compilation_cache_dir", str(path))
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)
 
 
 def _fail(message: str) -> None:

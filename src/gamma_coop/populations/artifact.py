@@ -5,6 +5,7 @@ manifest (method, layout, dynamics, members, checkpoint kinds, training returns,
 from __future__ import annotations
 
 import dataclasses
+import functools
 import subprocess
 import time
 from pathlib import Path
@@ -51,6 +52,13 @@ class Population:
                 if which == "all" or (m.heldout if which == "heldout" else not m.heldout)]
         return np.asarray(keep, np.int64)
 
+    @functools.cached_property
+    def _context_vae(self):
+        """The VAE a z-conditioned Cooperator infers its partner's z with, read once (learning curves ask for
+        the partner at every snapshot)."""
+        from gamma_coop.generative.vae import load_vae
+        return load_vae(Path(self.manifest["context"]["vae"]))
+
     def partner(self, which: str = "all", greedy: bool = False, params=None) -> tuple[Partner, object]:
         """(Partner, params) over the chosen members, identities 0..k-1 in manifest order; `params` replaces the
         members' final params (a training snapshot, for learning curves)."""
@@ -60,8 +68,7 @@ class Population:
         params = jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params if params is None else params)
         if "context" in self.manifest:  # a z-conditioned Cooperator: it infers its partner's z with a VAE
             from gamma_coop.cooperator.zcond import online_encoder, zcond_partner
-            from gamma_coop.generative.vae import load_vae
-            vae = load_vae(Path(self.manifest["context"]["vae"]))
+            vae = self._context_vae
             return (zcond_partner(self.net, len(idx), online_encoder(vae.net)),
                     {"policy": params, "context": vae.params["encoder"]})
         # named by method, not by path: equal members of different artifacts share one Partner, hence one
