@@ -8,7 +8,7 @@ from pathlib import Path
 from sqlalchemy import select
 
 from gamma_coop.study.config import parse_config
-from gamma_coop.study.storage import Answer, Database, Game, Participant, StepRow
+from gamma_coop.study.storage import Answer, Database, GameRecord, Participant, StepRow
 
 ADMIN = "test-admin-token"
 SMALL_NET = dict(torso="mlp", obs="lossless", hidden=(32,), gru=16)   # a recurrent policy that compiles quickly
@@ -64,7 +64,7 @@ LIKERT = {"coordination": 4, "adapted": 3, "humanlike": 2, "frustrating": 1}
 def database_rows(url: str) -> dict:
     db = Database(url)
     with db.session() as s:
-        rows = {"participants": s.scalars(select(Participant)).all(), "games": s.scalars(select(Game)).all(),
+        rows = {"participants": s.scalars(select(Participant)).all(), "games": s.scalars(select(GameRecord)).all(),
                 "answers": s.scalars(select(Answer)).all(), "steps": s.scalars(select(StepRow)).all()}
     db.close()
     return rows

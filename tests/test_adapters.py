@@ -1,3 +1,4 @@
+import jax
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -62,3 +63,23 @@ def test_cli_bench_env_small(tmp_path):
     impls = {r["impl"] for r in records}
     assert "gamma" in impls and all({"impl", "layout", "batch", "steps_per_s", "compile_s"} <= set(r) for r in records)
     assert all(r["steps_per_s"] > 0 for r in records)
+
+
+def test_the_game_describes_its_spaces_and_the_adapter_uses_them():
+    from gamma_coop.overcooked import observe
+    from gamma_coop.overcooked.pettingzoo_env import OvercookedParallelEnv
+    game = Overcooked("cramped_room")
+    state = game.reset(jax.random.PRNGKey(0))
+    for encoding in ("lossless", "featurized"):
+        space = game.observation_space(encoding)
+        obs = np.asarray(observe(game, encoding, jax.tree.map(lambda x: x[None], state)))[0, 0]
+        assert space.contains(obs), encoding
+        assert not space.contains(obs.astype(np.float64) if encoding == "lossless" else obs[:-1])
+    assert game.observation_space("lossless").shape == (5, 4, 26)
+    assert game.action_space().n == 6 and game.action_space().contains([0, 5])
+    assert not game.action_space().contains([6]) and not game.action_space().contains([-1])
+    assert not game.action_space().contains([1.0])
+    with pytest.raises(ValueError, match="encoding"):
+        game.observation_space("pixels")
+    adapter = OvercookedParallelEnv("cramped_room", obs="featurized")
+    assert adapter.observation_space("agent_0").shape == (96,) and adapter.action_space("agent_0").n == 6

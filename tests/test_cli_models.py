@@ -8,7 +8,7 @@ from typer.testing import CliRunner
 
 from gamma_coop.cli import app
 from gamma_coop.nets.policy import NetConfig, PolicyNet
-from gamma_coop.populations.artifact import Member, save_population
+from gamma_coop.partners.population import Member, save_population
 
 runner = CliRunner()
 

@@ -8,31 +8,22 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gamma_coop.cooperator.train import CooperatorJob, PartnerSource, partner_schedule, self_play_prob
-from gamma_coop.cooperator.zcond import online_encoder, zcond_partner
-from gamma_coop.evaluation import Agent, play
+from gamma_coop.cooperator.train import CooperatorJob, partner_schedule, self_play_prob
 from gamma_coop.generative.vae import VAE
 from gamma_coop.nets import NetConfig
 from gamma_coop.nets.policy import with_context
 from gamma_coop.nets.vae import VAEConfig, encode, init_vae
 from gamma_coop.overcooked import INTERACT, STAY, Overcooked
 from gamma_coop.partners import Partner, constant_partner, mix_partners
+from gamma_coop.partners.rollout import Agent, play
+from gamma_coop.partners.zcond import online_encoder, zcond_partner
 from gamma_coop.populations.selfplay import prioritised_probs
 from gamma_coop.rl.loop import init_runs
 from gamma_coop.rl.ppo import EnvKind, PPOConfig, Scenario, make_trainer
+from gamma_coop.sources import PartnerSource
 
 TINY = PPOConfig(num_envs=8, num_steps=16, horizon=16, total_steps=8 * 16 * 2, epochs=1, minibatches=2,
                  updates_per_call=2, net=NetConfig(obs="featurized", hidden=(16,)))
-
-
-def test_partner_source_specs():
-    assert PartnerSource.parse("population:runs/fcp") == PartnerSource("population", "runs/fcp")
-    assert PartnerSource.parse("vae:runs/v:human") == PartnerSource("vae", "runs/v", "human")
-    assert PartnerSource.parse("vae:runs/v") == PartnerSource("vae", "runs/v", "prior")
-    assert str(PartnerSource.parse("vae:runs/v:human")) == "vae:runs/v:human"
-    for bad in ("runs/fcp", "bc:", "population:", "zoo:x"):
-        with pytest.raises(ValueError, match="partner source"):
-            PartnerSource.parse(bad)
 
 
 def test_warmup_share_falls_linearly_to_zero():
@@ -59,7 +50,7 @@ def test_self_play_episodes_replace_partner_episodes():
 
 
 def test_prioritised_schedule_draws_the_worst_partners_most():
-    job = CooperatorJob("MEP", "cramped_room", "population:x", TINY, seeds=2, prioritised=True)
+    job = CooperatorJob("MEP", "cramped_room", PartnerSource.parse("population:x"), TINY, seeds=2, prioritised=True)
     schedule = partner_schedule(job)
     partner = mix_partners([constant_partner(STAY)] * 3)
     trainer = make_trainer(TINY, Overcooked("cramped_room"), Scenario((EnvKind("coop", partner=True),)), partner)

@@ -8,20 +8,19 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from gamma_coop.artifacts import CheckpointError
 from gamma_coop.data import load_trajectories, replay_states, save_trajectories
-from gamma_coop.data.collect import collect, pair_schedule
 from gamma_coop.data.sequences import Replayer, covering_windows, random_windows, to_sequences
-from gamma_coop.evaluation import Agent, play
 from gamma_coop.generative.adapt import encode_windows, finetune, marginal_log_likelihood
 from gamma_coop.generative.partner import vae_agent
-from gamma_coop.generative.vae import (VAETrainConfig, elbo_terms, gaussian_kl, load_vae, select_epochs,
-                                       train_vae)
+from gamma_coop.generative.vae import VAETrainConfig, elbo_terms, gaussian_kl, load_vae, select_epochs, train_vae
 from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.nets.vae import Decoder, Encoder, VAEConfig, init_vae
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import policy_partner, random_partner
 from gamma_coop.partners.bc import BCConfig, bc_samples, split_sequences, train_bc
-from gamma_coop.rl.checkpoint import CheckpointError
+from gamma_coop.partners.rollout import Agent, play
+from gamma_coop.populations.dataset import collect, pair_schedule
 
 TINY = VAEConfig(torso="mlp", obs="featurized", hidden=(16,), cond=8, gru=16, latent=3)
 

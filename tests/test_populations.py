@@ -13,14 +13,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gamma_coop.evaluation import Agent, crossplay
+from gamma_coop.artifacts import CheckpointError, load_checkpoint, save_checkpoint
 from gamma_coop.evaluation.diversity import crossplay_gap, tomato_share
 from gamma_coop.nets import NetConfig
 from gamma_coop.overcooked import EVENTS, Overcooked
-from gamma_coop.populations.artifact import load_population
+from gamma_coop.partners.population import load_population
+from gamma_coop.partners.rollout import Agent, crossplay
 from gamma_coop.populations.comedi import ComediJob, train_comedi
 from gamma_coop.populations.selfplay import PopulationJob, train_population
-from gamma_coop.rl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from gamma_coop.rl.ppo import PPOConfig
 
 TINY = PPOConfig(num_envs=4, num_steps=16, horizon=16, total_steps=64 * 2 * 3, epochs=1, minibatches=2,

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gamma_coop.overcooked import Overcooked
-from gamma_coop.overcooked.env import DISH, ONION, SOUP, TOMATO
+from gamma_coop.overcooked.state import DISH, ONION, SOUP, TOMATO
 from gamma_coop.overcooked.layouts import POT
 
 ENVS = {name: Overcooked(name, dynamics=dyn, random_start_pos=True, random_object_prob=0.4)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gamma_coop.overcooked import Overcooked
-from gamma_coop.overcooked.env import DISH, EAST, INTERACT, NORTH, NOTHING, ONION, SOUP, SOUTH, STAY, TOMATO, WEST
+from gamma_coop.overcooked.state import DISH, EAST, INTERACT, NORTH, NOTHING, ONION, SOUP, SOUTH, STAY, TOMATO, WEST
 
 # cramped_room:      x: 01234
 #                  y=0  XXPXX

@@ -10,7 +10,7 @@ import jax
 import numpy as np
 import pytest
 
-from gamma_coop.overcooked.env import EAST, INTERACT, NORTH, STAY, WEST
+from gamma_coop.overcooked.state import EAST, INTERACT, NORTH, STAY, WEST
 from gamma_coop.study.agents import AgentSourceError, load_agent
 from gamma_coop.study.bench import untrained_population
 from gamma_coop.study.game import AgentSeat, CompiledAgent, Game, engine_for

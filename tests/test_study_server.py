@@ -13,7 +13,8 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 from gamma_coop.data import load_trajectories  # noqa: E402
 from gamma_coop.study.export import check_replay, export_games  # noqa: E402
-from gamma_coop.study.server import BadMessage, RateLimit, create_app, parse_client_message  # noqa: E402
+from gamma_coop.study.messages import BadMessage, RateLimit, parse_client_message  # noqa: E402
+from gamma_coop.study.server import create_app  # noqa: E402
 from gamma_coop.study.storage import COMPLETE, INCOMPLETE, SKIPPED  # noqa: E402
 from study_support import ADMIN, LIKERT, database_rows, make_runtime, play_over_socket, study_data, submit  # noqa: E402
 

@@ -6,9 +6,9 @@ import numpy as np
 
 from gamma_coop.data import load_trajectories, replay_states, save_trajectories
 from gamma_coop.overcooked import Overcooked
-from gamma_coop.overcooked.env import EAST as E, INTERACT as I, NORTH as N, SOUTH as S, STAY, WEST as W
+from gamma_coop.overcooked.state import EAST as E, INTERACT as I, NORTH as N, SOUTH as S, STAY, WEST as W
 from gamma_coop.study.export import check_replay, export_games
-from gamma_coop.study.storage import COMPLETE, INCOMPLETE, RUNNING, Database, Game, Recorder, state_to_json
+from gamma_coop.study.storage import COMPLETE, INCOMPLETE, RUNNING, Database, GameRecord, Recorder, state_to_json
 from study_support import database_rows
 
 # Cramped room, player 0 alone: three onions into the pot, a dish, the soup, served at step 39 (old dynamics).
@@ -16,10 +16,10 @@ SOUP_SCRIPT = [N, W, I, E, N, I] + [W, I, E, N, I] * 2 + [W, S, S, I] + [STAY] *
 
 
 def _game_row(env, game_id, status=RUNNING):
-    return Game(id=game_id, participant0_id=None, participant1_id=None, kind="game", round=0, step=0,
-                layout=env.layout.name, dynamics=env.dynamics, horizon=len(SOUP_SCRIPT), tick_ms=150, agent="stay",
-                agent_source="scripted:stay", agent_seat=1, start_state=state_to_json(env.initial_state()),
-                status=status)
+    return GameRecord(id=game_id, participant0_id=None, participant1_id=None, kind="game", round=0, step=0,
+                      layout=env.layout.name, dynamics=env.dynamics, horizon=len(SOUP_SCRIPT), tick_ms=150,
+                      agent="stay", agent_source="scripted:stay", agent_seat=1,
+                      start_state=state_to_json(env.initial_state()), status=status)
 
 
 def _record(recorder, env, game_id, steps, finish=True):

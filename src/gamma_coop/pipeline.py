@@ -25,8 +25,9 @@ import jax
 import numpy as np
 from rich.console import Console
 
-from gamma_coop.rl.checkpoint import atomic_write_bytes
-from gamma_coop.rl.loop import fingerprint
+from gamma_coop.artifacts import atomic_write_bytes, fingerprint
+from gamma_coop.presets import comedi_config, cooperator_config, run_sizes, selfplay_config, vae_config
+from gamma_coop.sources import PartnerSource, population_partner
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,41 +77,35 @@ DEFAULT_METHODS = ("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA-HA-DFT")
 
 @dataclasses.dataclass(frozen=True)
 class RunConfig:
-    """Everything `gamma run` decides. `for_preset` fills the sizes; any field can be overridden."""
+    """Everything `gamma run` decides. `for_preset` fills the sizes (`gamma_coop.presets.run_sizes`); any field
+    can be overridden."""
+    seeds: int                           # Cooperator seeds per method
+    fcp_seeds: int                       # the last `heldout` of them are evaluation partners
+    heldout: int
+    mep_members: int
+    comedi_conventions: int
+    population_steps: Optional[int]      # per self-play run (None: the preset's)
+    dataset_episodes: int                # among the training members (plus a quarter among the held-out ones)
+    vae_epochs: Optional[int]            # None: the preset's
+    vae_width: Optional[int]             # quick VAE's dense / GRU width (None: the preset's)
+    finetune_epochs: int
+    eval_episodes: int                   # per seat, per seed, per evaluation partner (final parameters)
+    curve_points: int
     layout: str = "cramped_room"
     preset: str = "quick"
     methods: tuple[str, ...] = DEFAULT_METHODS
-    seeds: int = 3                       # Cooperator seeds per method
     seed: int = 0
-    fcp_seeds: int = 4                   # the last `heldout` of them are evaluation partners
-    heldout: int = 1
-    mep_members: int = 4
-    comedi_conventions: int = 3
-    population_steps: Optional[int] = 1_000_000  # per self-play run (None: the preset's)
-    dataset_episodes: int = 200          # among the training members (plus a quarter among the held-out ones)
-    vae_epochs: Optional[int] = 12       # None: the preset's
-    vae_width: Optional[int] = 64        # quick VAE's dense / GRU width (None: the preset's)
-    finetune_epochs: int = 15
     bc_epochs: int = 100                 # at most (early stopping)
     cooperator_steps: Optional[int] = None  # None: the preset's
     warmup_steps: Optional[int] = None   # PPO-BC's self-play warm-up (None: a fifth of the Cooperator's steps)
     mep_prioritised: bool = False        # MEP's prioritised partner sampling (else uniform, as most reimplementations)
-    eval_episodes: int = 48              # per seat, per seed, per evaluation partner (final parameters)
     curve_episodes: int = 8              # the same at each learning-curve point
-    curve_points: int = 6
 
     @classmethod
     def for_preset(cls, preset: str, **overrides) -> "RunConfig":
-        if preset == "paper":  # the paper's sizes: populations of 8, the VAE and Cooperator presets, 5 seeds
-            base = dict(seeds=5, fcp_seeds=10, heldout=2, mep_members=8, comedi_conventions=8, population_steps=None,
-                        dataset_episodes=2000, vae_epochs=None, vae_width=None, finetune_epochs=30,
-                        eval_episodes=100, curve_points=20)
-        elif preset == "quick":
-            base = {}
-        else:
-            raise ValueError(f"unknown preset {preset!r}; choose quick or paper")
-        base.update({k: v for k, v in overrides.items() if v is not None})
-        cfg = cls(preset=preset, **base)
+        sizes = run_sizes(preset)
+        sizes.update({k: v for k, v in overrides.items() if v is not None})
+        cfg = cls(preset=preset, **sizes)
         unknown = [m for m in cfg.methods if m not in METHODS]
         if unknown:
             raise ValueError(f"unknown methods {', '.join(unknown)}; choose from {', '.join(METHODS)}")
@@ -167,6 +162,17 @@ class Stages:
 
     def fp(self, name: str) -> str:
         return self.records[name]["fingerprint"]
+
+
+def run_experiment(cfg: RunConfig, out: Path, resume: bool = False,
+                   console: Optional[Console] = None) -> tuple[dict, Path]:
+    """`gamma run`: every stage, then OUT/results.json and the report; returns (results, report.html)."""
+    from gamma_coop.evaluation.report import write_report
+    start = time.perf_counter()
+    results = run_pipeline(cfg, out, resume=resume, console=console)
+    results["wall_s"] = time.perf_counter() - start
+    atomic_write_bytes(Path(out) / "results.json", json.dumps(results, indent=1).encode())
+    return results, write_report(results, Path(out) / "report")
 
 
 def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optional[Console] = None) -> dict:
@@ -232,12 +238,13 @@ def _population_stage(stages: Stages, cfg: RunConfig, out: Path, method: str) ->
     from gamma_coop.populations.comedi import ComediJob, train_comedi
     from gamma_coop.populations.selfplay import PopulationJob, train_population
     if method == "comedi":
-        job = ComediJob(cfg.layout, cfg.preset, cfg.seed, cfg.comedi_conventions, cfg.population_steps)
+        job = ComediJob(cfg.layout, comedi_config(cfg.preset, cfg.layout, cfg.population_steps), cfg.seed,
+                        cfg.comedi_conventions)
         build = lambda path, resume: train_comedi(job, path, resume=resume, console=stages.console)
     else:
         runs, heldout = (cfg.fcp_seeds, cfg.heldout) if method == "fcp" else (cfg.mep_members, 0)
-        job = PopulationJob(method, cfg.layout, cfg.preset, cfg.seed, runs, heldout,
-                            ("init", "mid", "final") if method == "fcp" else ("final",), cfg.population_steps,
+        job = PopulationJob(method, cfg.layout, selfplay_config(cfg.preset, cfg.layout, cfg.population_steps),
+                            cfg.seed, runs, heldout, ("init", "mid", "final") if method == "fcp" else ("final",),
                             entropy_alpha=0.01 if method == "mep" else 0.0)
         build = lambda path, resume: train_population(job, path, resume=resume, console=stages.console)
     return stages.run(f"population-{method}", out / "populations" / method, job.to_dict(), build)
@@ -257,37 +264,23 @@ def _bc_stages(stages: Stages, cfg: RunConfig, out: Path) -> dict[str, Path]:
 
 
 def _dataset_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, pop_dir: Path) -> Path:
-    from gamma_coop.data import save_trajectories
-    from gamma_coop.data.collect import collect_population
-    from gamma_coop.overcooked import Overcooked
-    from gamma_coop.populations.artifact import load_population
+    from gamma_coop.partners.population import load_population
+    from gamma_coop.populations.dataset import write_population_dataset
 
     def build(path, resume):
-        pop = load_population(pop_dir)
-        env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
-        trajectories, _ = collect_population(pop, env, cfg.dataset_episodes, cfg.dataset_episodes // 4, cfg.seed,
-                                             console=stages.console)
         path.mkdir(parents=True)
-        save_trajectories(path / "trajectories.npz", trajectories, extra={"population": str(pop_dir)})
+        write_population_dataset(load_population(pop_dir), path / "trajectories.npz", cfg.dataset_episodes,
+                                 cfg.dataset_episodes // 4, cfg.seed, console=stages.console)
 
     config = {"population": stages.fp(f"population-{source}"), "episodes": cfg.dataset_episodes, "seed": cfg.seed}
     return stages.run(f"dataset-{source}", out / "data" / source, config, build, resumable=False) / "trajectories.npz"
-
-
-def _vae_config(cfg: RunConfig):
-    from gamma_coop.generative.presets import vae_config
-    base = vae_config(cfg.preset, cfg.layout, epochs=cfg.vae_epochs, seed=cfg.seed)
-    if cfg.vae_width is not None:
-        w = cfg.vae_width
-        base = dataclasses.replace(base, net=dataclasses.replace(base.net, hidden=(w,), cond=w // 2, gru=w))
-    return base
 
 
 def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Optional[Path]) -> Path:
     from gamma_coop.data import human, load_trajectories
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.vae import train_vae
-    vae_cfg = _vae_config(cfg)
+    vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs, seed=cfg.seed)
 
     def build(path, resume):
         if data is None:
@@ -319,18 +312,17 @@ def _finetune_stage(stages: Stages, cfg: RunConfig, out: Path, mode: str, base_d
 def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec: Method, pop_dirs: dict,
                       bc_dirs: dict, vae_dirs: dict) -> Path:
     from gamma_coop.cooperator.train import CooperatorJob, train_cooperator
-    from gamma_coop.populations.presets import cooperator_config
     ppo = cooperator_config(cfg.preset, cfg.layout)
     if cfg.cooperator_steps is not None:
         ppo = dataclasses.replace(ppo, total_steps=cfg.cooperator_steps)
     kind, which = spec.source
     upstream = {"population": f"population-{which}", "bc": "bc-train", "vae": f"vae-{which}"}[kind]
     if kind == "population":
-        source = f"population:{pop_dirs[which]}"
+        source = PartnerSource("population", str(pop_dirs[which]))
     elif kind == "bc":
-        source = f"population:{bc_dirs['train']}"
+        source = PartnerSource("population", str(bc_dirs["train"]))
     else:
-        source = f"vae:{vae_dirs[which]}:{'human' if vae_origin(which)[1] else 'prior'}"
+        source = PartnerSource("vae", str(vae_dirs[which]), "human" if vae_origin(which)[1] else "prior")
     job = CooperatorJob(name, cfg.layout, source, ppo, seeds=cfg.seeds, seed=cfg.seed,
                         warmup_steps=(cfg.warmup_steps if cfg.warmup_steps is not None else ppo.total_steps // 5)
                         if kind == "bc" else 0,
@@ -344,7 +336,7 @@ def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec
 
 def _evaluation_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, coop: Path, evaluators: dict) -> dict:
     from gamma_coop.evaluation.cooperators import EVALUATION, evaluate_cooperator
-    from gamma_coop.populations.artifact import load_population
+    from gamma_coop.partners.population import load_population
     path = coop / EVALUATION
 
     def build(path, resume):
@@ -365,11 +357,11 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
     """The latent picture of the FCP VAE and a GIF of the best Cooperator (by its final score with the human
     proxy, or the held-out agents without one) with that partner."""
     from gamma_coop.data import human, load_trajectories
-    from gamma_coop.evaluation.play import Agent, episode_gif
+    from gamma_coop.partners.rollout import Agent, episode_gif
     from gamma_coop.generative.latent import latent_picture
     from gamma_coop.generative.vae import load_vae
     from gamma_coop.overcooked import Overcooked
-    from gamma_coop.populations.artifact import load_population
+    from gamma_coop.partners.population import load_population
     partner = "bc_test" if "bc_test" in results["partners"] else "heldout"
     best = max(results["methods"], key=lambda m: np.mean(results["methods"][m]["final"][partner]))
     best_seed = int(np.argmax(results["methods"][best]["final"][partner]))
@@ -390,8 +382,8 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
         coop = load_population(Path(results["methods"][best]["path"]))
         other_dir, which = (bc_dirs["test"], "all") if partner == "bc_test" else (fcp_dir, "heldout")
         env = Overcooked(coop.layout, coop.dynamics, horizon=coop.horizon)
-        episode_gif(env, Agent(*coop.partner()), Agent(*load_population(other_dir).partner(which)), best_seed, 0,
-                    path / "best_cooperator.gif", jax.random.PRNGKey(cfg.seed))
+        episode_gif(env, Agent(*population_partner(coop)), Agent(*load_population(other_dir).partner(which)),
+                    best_seed, 0, path / "best_cooperator.gif", jax.random.PRNGKey(cfg.seed))
 
     config = {"best": best, "seed": best_seed, "partner": partner,
               "inputs": sorted(r["fingerprint"] for r in stages.records.values())}

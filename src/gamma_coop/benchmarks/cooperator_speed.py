@@ -38,11 +38,12 @@ class CooperatorRecord:
 def _partner(kind: str, preset: str, layout: str, net):
     """(Partner, params) with fresh weights: a population member of the preset's self-play net, or the preset's VAE."""
     from gamma_coop.generative.partner import vae_partner
-    from gamma_coop.generative.presets import vae_config
-    from gamma_coop.nets.policy import PolicyNet, example_obs
+    from gamma_coop.presets import vae_config
+    from gamma_coop.nets.policy import PolicyNet
+    from gamma_coop.overcooked import example_obs
     from gamma_coop.nets.vae import init_vae
     from gamma_coop.partners import policy_partner
-    from gamma_coop.populations.presets import selfplay_config
+    from gamma_coop.presets import selfplay_config
     key = jax.random.PRNGKey(1)
     if kind == "population":
         member = selfplay_config(preset, layout).net
@@ -58,7 +59,7 @@ def _partner(kind: str, preset: str, layout: str, net):
 def time_cooperator(preset: str, partner: str, layout: str = "cramped_room", num_envs: int | None = None,
                     calls: int = 2) -> CooperatorRecord:
     from gamma_coop.overcooked import Overcooked
-    from gamma_coop.populations.presets import cooperator_config
+    from gamma_coop.presets import cooperator_config
     from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, Scenario, make_trainer
     cfg = cooperator_config(preset, layout)
     cfg = dataclasses.replace(cfg, num_envs=num_envs or cfg.num_envs, updates_per_call=1)

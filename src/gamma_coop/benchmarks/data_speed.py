@@ -11,11 +11,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from gamma_coop.data import load_trajectories, save_trajectories
-from gamma_coop.data.collect import collect
 from gamma_coop.data.sequences import to_sequences
-from gamma_coop.evaluation import Agent
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import random_partner
+from gamma_coop.partners.rollout import Agent
+from gamma_coop.populations.dataset import collect
 
 
 def store_roundtrip(layout: str, episodes: int, path: Path, agent: Agent | None = None, member_ids=None,

@@ -55,7 +55,7 @@ def _time_to_target(init, train, key, steps_per_call: int, max_calls: int, targe
 
 def gamma_selfplay(layout: str, target: float, max_steps: int, preset: str = "quick", seed: int = 0) -> TrainRecord:
     from gamma_coop.overcooked import Overcooked
-    from gamma_coop.populations.presets import selfplay_config
+    from gamma_coop.presets import selfplay_config
     from gamma_coop.rl.loop import summarise_call
     from gamma_coop.rl.ppo import make_trainer
     cfg = dataclasses.replace(selfplay_config(preset), total_steps=max_steps)
@@ -181,7 +181,7 @@ def paper_network_steps_per_s(layout: str, calls: int = 1, num_envs: int = 8) ->
     """Training env steps/s (rollout + SGD, the paper's 15 epochs) of self-play with the paper's CNN + GRU
     policy, on `num_envs` envs x 400 steps (the paper's 200 envs take minutes per update on a CPU)."""
     from gamma_coop.overcooked import Overcooked
-    from gamma_coop.populations.presets import paper_cooperator_config
+    from gamma_coop.presets import paper_cooperator_config
     from gamma_coop.rl.ppo import make_trainer
     cfg = dataclasses.replace(paper_cooperator_config(), num_envs=num_envs, updates_per_call=1)
     trainer = make_trainer(cfg, Overcooked(layout))

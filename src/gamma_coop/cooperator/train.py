@@ -1,6 +1,6 @@
 """Cooperator training: the shared PPO against a partner source, a partner and a seat drawn per episode and env.
 
-A *partner source* names who the Cooperator trains with:
+Its partner source (`gamma_coop.sources`) names who the Cooperator trains with:
   * `population:DIR` -- the training members of a population (FCP, MEP, CoMeDi) or a BC model, uniform over
     members, or MEP's prioritised sampling (`prioritised`): p_k ∝ rank(1 / R_k)^3, R_k the Cooperator's return
     with member k over its last calls;
@@ -27,61 +27,23 @@ import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
 
-from gamma_coop.cooperator.zcond import online_encoder
-from gamma_coop.generative.partner import vae_agent
 from gamma_coop.generative.vae import load_vae
 from gamma_coop.overcooked import Overcooked
-from gamma_coop.partners import Partner
-from gamma_coop.populations.artifact import Member, Population, load_population, save_population
+from gamma_coop.partners.population import Member, Population, load_population, save_population
+from gamma_coop.partners.zcond import online_encoder
 from gamma_coop.populations.selfplay import prioritised_probs
 from gamma_coop.rl.loop import RunResult, train_runs
 from gamma_coop.rl.ppo import EnvKind, PPOConfig, Scenario, make_trainer
+from gamma_coop.sources import PartnerSource
 
-SOURCE_KINDS = ("population", "vae")
 PRIORITY_WINDOW = 5  # calls whose per-partner returns set MEP's prioritised sampling
-
-
-@dataclasses.dataclass(frozen=True)
-class PartnerSource:
-    kind: str              # "population" | "vae"
-    path: str
-    sampler: str = "prior"  # vae only
-
-    @classmethod
-    def parse(cls, spec: str) -> "PartnerSource":
-        kind, _, rest = spec.partition(":")
-        if kind not in SOURCE_KINDS or not rest:
-            raise ValueError(f"partner source {spec!r}: expected population:DIR or vae:DIR[:SAMPLER]")
-        if kind == "vae" and ":" in rest and not Path(rest).exists():
-            path, _, sampler = rest.rpartition(":")
-            return cls(kind, path, sampler)
-        return cls(kind, rest)
-
-    def __str__(self) -> str:
-        return f"{self.kind}:{self.path}" + (f":{self.sampler}" if self.kind == "vae" else "")
-
-    def load(self, layout: str, temperature: float = 1.0) -> tuple[Partner, object, dict]:
-        """(Partner, params, description) of the source, checked against the layout the Cooperator plays."""
-        if self.kind == "population":
-            pop = load_population(Path(self.path))
-            game = (pop.layout, pop.dynamics)
-            partner, params = pop.partner("train")
-            info = {"method": pop.method, "members": [m.id for m in pop.members if not m.heldout]}
-        else:
-            vae = load_vae(Path(self.path))
-            game = (vae.layout, vae.dynamics)
-            partner, params = vae_agent(vae, (self.sampler,), temperature)
-            info = {"method": "vae", "sampler": self.sampler}
-        if game[0] != layout:
-            raise ValueError(f"{self}: partners of {game[0]}, the Cooperator plays {layout}")
-        return partner, params, {"source": str(self), "dynamics": game[1], **info}
 
 
 @dataclasses.dataclass(frozen=True)
 class CooperatorJob:
     method: str                  # the name results are reported under, e.g. "FCP+GAMMA"
     layout: str
-    source: str                  # a PartnerSource spec
+    source: PartnerSource        # who it trains with: population:DIR or vae:DIR:SAMPLER
     ppo: PPOConfig
     seeds: int = 1               # independent Cooperators, trained together (vmapped)
     seed: int = 0
@@ -92,7 +54,7 @@ class CooperatorJob:
     context_vae: Optional[str] = None  # z-conditioned: the VAE whose encoder infers the partner's z
 
     def to_dict(self) -> dict:
-        return {**dataclasses.asdict(self), "ppo": self.ppo.to_dict()}
+        return {**dataclasses.asdict(self), "source": str(self.source), "ppo": self.ppo.to_dict()}
 
 
 def self_play_prob(env_steps: int, warmup_steps: int) -> float:
@@ -124,8 +86,13 @@ def partner_schedule(job: CooperatorJob):
 def train_cooperator(job: CooperatorJob, out: Path, resume: bool = False,
                      console: Optional[Console] = None) -> tuple[Population, RunResult]:
     out = Path(out)
-    partner, partner_params, info = PartnerSource.parse(job.source).load(job.layout, job.temperature)
-    env = Overcooked(job.layout, info["dynamics"], horizon=job.ppo.horizon)
+    if job.source.kind not in ("population", "vae"):
+        raise ValueError(f"{job.source}: a Cooperator trains with population:DIR or vae:DIR[:SAMPLER]")
+    partners = job.source.load(default="train", temperature=job.temperature)
+    partners.check_layout(job.layout)
+    partner, partner_params = partners.partner, partners.params
+    info = {"source": str(job.source), "dynamics": partners.dynamics, **partners.info}
+    env = Overcooked(job.layout, partners.dynamics, horizon=job.ppo.horizon)
     context, context_params, extra = None, None, {}
     if job.context_vae:
         vae = load_vae(Path(job.context_vae))

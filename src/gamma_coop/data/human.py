@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from gamma_coop.overcooked import layouts as L
-from gamma_coop.overcooked.env import INTERACT, STAY, Overcooked
+from gamma_coop.overcooked.state import INTERACT, STAY
+from gamma_coop.overcooked.env import Overcooked
 from gamma_coop.overcooked.oai_format import StateFormatError
 
 SPLITS = ("train", "test")
@@ -155,7 +156,7 @@ def verify(progress=None) -> tuple[int, int, int, int, list[str]]:
     import jax.numpy as jnp
 
     from gamma_coop.data.store import replay_states
-    from gamma_coop.overcooked.env import State
+    from gamma_coop.overcooked.state import State
     from gamma_coop.overcooked.oai_format import numpy_state_from_oai_dict
     matched = total = trials_matched = trials_total = 0
     problems: list[str] = []

@@ -16,8 +16,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from gamma_coop.data.store import Trajectory
-from gamma_coop.nets.policy import observe
-from gamma_coop.overcooked.env import STAY, Overcooked, State
+from gamma_coop.overcooked import observe
+from gamma_coop.artifacts import fingerprint
+from gamma_coop.overcooked.state import STAY, State
+from gamma_coop.overcooked.env import Overcooked
 
 
 @dataclasses.dataclass
@@ -32,6 +34,11 @@ class Sequences:
 
     def __len__(self) -> int:
         return len(self.lengths)
+
+    def fingerprint(self, source: str) -> str:
+        """A short hash of the data (lengths, actions, where it came from): a training run resumes only on it."""
+        return fingerprint({"lengths": self.lengths.tolist(), "actions": int(np.asarray(self.actions, np.int64).sum()),
+                            "source": source})
 
     def subset(self, index) -> "Sequences":
         index = np.asarray(index, np.int64)

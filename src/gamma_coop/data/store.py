@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gamma_coop.overcooked.env import Overcooked, State
+from gamma_coop.overcooked.env import Overcooked
+from gamma_coop.overcooked.state import State
 
 SCHEMA_VERSION = 1
 _STATE_FIELDS = [f.name for f in dataclasses.fields(State)]
@@ -129,3 +130,17 @@ def replay_states(env: Overcooked, start: State, actions) -> tuple[State, jax.Ar
         state, reward, info = env.step(None, state, joint_action)
         return state, (state, reward, info)
     return jax.lax.scan(body, start, jnp.asarray(actions, jnp.int32))[1]
+
+
+def replay_frames(env: Overcooked, start: State | None, actions, steps: int = 400,
+                  seed: int = 0) -> tuple[list[State], float]:
+    """Every state of an episode (the start included, as host arrays, for rendering) and its return: joint
+    actions [T, 2] replayed from `start`, or, when start is None, `steps` steps of two uniformly random players
+    from a reset with `seed`."""
+    if start is None:
+        start = env.reset(jax.random.PRNGKey(seed))
+        actions = np.random.default_rng(seed).integers(0, 6, size=(steps, 2))
+    states, rewards, _ = replay_states(env, start, actions)
+    host = jax.tree.map(np.asarray, states)
+    frames = [start] + [jax.tree.map(lambda a, i=i: a[i], host) for i in range(len(actions))]
+    return frames, float(np.asarray(rewards).sum())

@@ -1,5 +1,3 @@
-"""Evaluation: pair agents (both seats), cross-play matrices, diversity measures, heat-maps and GIFs."""
-
-from gamma_coop.evaluation.play import Agent, crossplay, evaluate_pair, mean_se, play, selfplay_returns
-
-__all__ = ["Agent", "crossplay", "evaluate_pair", "mean_se", "play", "selfplay_returns"]
+"""Evaluation: Cooperators against evaluation partners with learning curves, cross-play reports, partner-model
+checks, diversity measures, statistics (Welch, Holm-Bonferroni), plots and the HTML / Markdown report. The
+rollout that pairs agents lives below, in `gamma_coop.partners.rollout`."""

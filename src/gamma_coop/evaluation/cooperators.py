@@ -15,11 +15,12 @@ import jax
 import numpy as np
 from rich.console import Console
 
-from gamma_coop.evaluation.play import Agent, play
 from gamma_coop.overcooked import Overcooked
-from gamma_coop.populations.artifact import load_population
+from gamma_coop.partners.population import load_population
+from gamma_coop.partners.rollout import Agent, play
 from gamma_coop.progress import track
 from gamma_coop.rl.loop import load_snapshot
+from gamma_coop.sources import population_partner
 
 EVALUATION = "evaluation.json"
 
@@ -43,7 +44,7 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
     pop = load_population(Path(path))
     env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
     seeds = len(pop.members)
-    coop_partner, final_params = pop.partner("all")
+    coop_partner, final_params = population_partner(pop, "all")
     snapshots = sorted((Path(path) / "train" / "snapshots").glob("*.npz"))
     ppo = pop.manifest["config"]["ppo"]
     steps_per_call = ppo["num_envs"] * ppo["num_steps"] * ppo["updates_per_call"]
@@ -51,7 +52,7 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
     curve = {"env_steps": [], **{name: [] for name in evaluators}}
     with track(f"evaluate {path.name}", len(snapshots) + 1, "checkpoints", console=console) as update:
         for i, snap in enumerate(snapshots):
-            _, params = pop.partner("all", params=load_snapshot(snap, pop.params)[0])
+            _, params = population_partner(pop, "all", params=load_snapshot(snap, pop.params)[0])
             curve["env_steps"].append(int(snap.stem) * steps_per_call)
             for j, (name, (partner, pparams)) in enumerate(evaluators.items()):
                 r = seed_returns(env, Agent(coop_partner, params), seeds, Agent(partner, pparams),

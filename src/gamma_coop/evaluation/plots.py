@@ -8,8 +8,8 @@ from pathlib import Path
 
 import numpy as np
 
-from gamma_coop.evaluation.play import mean_se
 from gamma_coop.evaluation.stats import normalised_summary, results_table
+from gamma_coop.partners.rollout import mean_se
 
 
 def crossplay_heatmap(mean: np.ndarray, labels: list[str], path: Path, title: str) -> Path:

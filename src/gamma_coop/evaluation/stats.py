@@ -14,7 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from gamma_coop.evaluation.play import mean_se
+from gamma_coop.partners.rollout import mean_se
 
 ALPHA = 0.05
 

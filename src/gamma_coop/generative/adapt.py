@@ -21,10 +21,10 @@ import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
 
+from gamma_coop.artifacts import write_manifest
 from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
 from gamma_coop.generative.vae import VAE, VAETrainConfig, load_vae, log_likelihoods, train_vae
 from gamma_coop.nets.vae import VAEConfig, encode
-from gamma_coop.rl.checkpoint import write_manifest
 
 MODES = ("dft", "fft")
 

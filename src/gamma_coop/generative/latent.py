@@ -65,9 +65,9 @@ def latent_picture(vae: VAE, population_trajectories: list, humans: dict, popula
     "human" sampler). Returns the PNG and the label of every point. Raises ValueError for an unknown sampler."""
     import jax
 
-    from gamma_coop.data.collect import played_trajectories
+    from gamma_coop.populations.dataset import played_trajectories
     from gamma_coop.data.sequences import to_sequences
-    from gamma_coop.evaluation.play import Agent
+    from gamma_coop.partners.rollout import Agent
     from gamma_coop.generative.partner import vae_agent
     from gamma_coop.overcooked import Overcooked
     points, groups = [], []

@@ -29,17 +29,16 @@ import numpy as np
 import optax
 from rich.console import Console
 
+from gamma_coop.artifacts import (MANIFEST, CheckpointError, code_version, load_checkpoint, read_checkpoint,
+                                  read_manifest, save_checkpoint, write_manifest)
 from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows, second_half
-from gamma_coop.nets.policy import example_obs
 from gamma_coop.nets.vae import VAEConfig, decode, encode, init_vae
-from gamma_coop.populations.artifact import code_version
+from gamma_coop.overcooked import example_obs
 from gamma_coop.progress import track
-from gamma_coop.rl.checkpoint import (MANIFEST, CheckpointError, atomic_write_csv, load_checkpoint, read_checkpoint,
-                                      read_manifest, save_checkpoint, write_manifest)
-from gamma_coop.rl.loop import fingerprint
+from gamma_coop.training import ResumableRun
 
 KL_TARGETS = (1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100, 150)
-MODELS, CHECKPOINT = "models.npz", "checkpoint.npz"
+MODELS = "models.npz"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -178,16 +177,9 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     opt = _optimizer(cfg)
     state = {"params": params, "opt_state": opt.init(params),
              "kept": [params] * len(cfg.kl_targets)}  # per target: the model selected so far
-    data_fp = fingerprint({"lengths": seqs.lengths.tolist(), "actions": int(np.asarray(seqs.actions, np.int64).sum()),
-                           "source": source})
-    fp = fingerprint({"config": cfg.to_dict(), "data": data_fp})
-    history, start = [], 0
-    out.mkdir(parents=True, exist_ok=True)
-    if (out / CHECKPOINT).exists():
-        if not resume:
-            raise CheckpointError(f"{out} holds an unfinished VAE run; pass --resume to continue it")
-        state, meta = load_checkpoint(out / CHECKPOINT, state, {"fingerprint": fp})
-        history, start = meta["history"], meta["epoch"]
+    run = ResumableRun(out, {"config": cfg.to_dict(), "data": seqs.fingerprint(source)}, resume=resume,
+                       what="VAE run", counter="epoch")
+    state, history, start = run.restore(state)
 
     @jax.jit
     def train_step(state_pv, windows, key, beta):
@@ -218,8 +210,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
                             **{f"val_{k}": v for k, v in val.items()}})
             chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)
             state["kept"] = [state["params"] if c == epoch else kept for c, kept in zip(chosen, state["kept"])]
-            save_checkpoint(out / CHECKPOINT, state, {"fingerprint": fp, "epoch": epoch + 1, "history": history})
-            atomic_write_csv(out / "metrics.csv", history)
+            run.save(state, history, epoch + 1)
             update(f"beta {beta:.2f}  val ll/step {val['ll']:.3f}  KL {val['kl']:.1f}  acc {val['accuracy']:.3f}")
 
     chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)

@@ -101,23 +101,6 @@ class PolicyNet(nn.Module):
         return jnp.zeros((batch, self.cfg.hidden_size), jnp.float32)
 
 
-def example_obs(layout: str, encoding: str) -> jax.Array:
-    """A zero observation of one player in `encoding` on `layout` (to initialise networks)."""
-    from gamma_coop.overcooked import load_layout
-    from gamma_coop.overcooked.env import FEATURIZED_SIZE, LOSSLESS_CHANNELS
-    if encoding == "featurized":
-        return jnp.zeros(FEATURIZED_SIZE)
-    grid = load_layout(layout)
-    return jnp.zeros((grid.width, grid.height, LOSSLESS_CHANNELS), jnp.uint8)
-
-
-def observe(env, encoding: str, states) -> jax.Array:
-    """Both players' observations [E, 2, ...] of a batch of states [E], in `encoding` ("lossless" or
-    "featurized", a NetConfig.obs or Partner.obs)."""
-    one = env.lossless_obs if encoding == "lossless" else env.featurized_obs
-    return jax.vmap(one)(states)
-
-
 def with_context(obs: jax.Array, features: jax.Array) -> jax.Array:
     """A learner's input with extra features (the z-conditioned Cooperator's estimate of its partner's z):
     appended to a flat observation, or as constant planes of a grid one. obs [..., *S], features [..., D]."""

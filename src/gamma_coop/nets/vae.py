@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 
 from gamma_coop.nets.policy import NetConfig, Torso, config_from_dict
-from gamma_coop.overcooked.env import NUM_ACTIONS
+from gamma_coop.overcooked.state import NUM_ACTIONS
 
 
 @dataclasses.dataclass(frozen=True)

@@ -18,42 +18,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
 from gamma_coop.overcooked import layouts as L
-
-# Actions, in overcooked_ai's index order.
-NORTH, SOUTH, EAST, WEST, STAY, INTERACT = range(6)
-ACTION_NAMES = ("N", "S", "E", "W", "STAY", "INTERACT")
-NUM_ACTIONS = 6
-
-# What can lie on a cell or be held.
-NOTHING, ONION, TOMATO, DISH, SOUP = range(5)
-OBJECT_NAMES = (None, "onion", "tomato", "dish", "soup")
-
-EVENTS = ("onion_pickup", "tomato_pickup", "dish_pickup", "soup_pickup",  # from anywhere
-          "dispenser_pickup", "counter_pickup",
-          "onion_drop", "tomato_drop", "dish_drop", "soup_drop",          # placements on counters
-          "counter_drop", "potting_onion", "potting_tomato", "cooking_start", "soup_delivery")
-
-URGENCY_STEPS = 40
-LOSSLESS_CHANNELS = 26
-FEATURIZED_SIZE = 96
-
-
-@struct.dataclass
-class State:
-    pos: jax.Array          # int32[2, 2]  (x, y) of each player
-    dir: jax.Array          # int32[2]     orientation, an index into N, S, E, W
-    held: jax.Array         # int32[2]     object held by each player
-    held_soup: jax.Array    # int32[2, 2]  (onions, tomatoes) of a held soup
-    obj: jax.Array          # int32[N]     object lying on each cell (pots hold SOUP)
-    soup: jax.Array         # int32[N, 2]  (onions, tomatoes) of the soup on each cell
-    tick: jax.Array         # int32[N]     cooking tick of that soup; -1 while idle
-    timestep: jax.Array     # int32[]
-    all_orders: jax.Array   # bool[4, 4]   recipes (onions, tomatoes) that are orders
-    bonus_orders: jax.Array  # bool[4, 4]  recipes worth the order bonus
-
+from gamma_coop.overcooked.oai_format import state_from_oai_dict, state_to_oai_dict
+from gamma_coop.overcooked.spaces import Box, Discrete
+from gamma_coop.overcooked.state import (DISH, EAST, ENCODINGS, EVENTS, FEATURIZED_SIZE, INTERACT, LOSSLESS_CHANNELS,
+                                         NORTH, NOTHING, NUM_ACTIONS, ONION, SOUP, SOUTH, STAY, TOMATO, URGENCY_STEPS,
+                                         WEST, State)
 
 class Overcooked:
     """The game on one layout. All methods are pure functions of their arguments; jit and vmap them freely.
@@ -115,7 +86,6 @@ class Overcooked:
         self._walls = jnp.asarray(walls.reshape(self.num_cells, 4))
 
         if layout.start_state is not None:
-            from gamma_coop.overcooked.oai_format import state_from_oai_dict
             self._layout_start = state_from_oai_dict(self, layout.start_state)
         else:
             self._layout_start = None
@@ -291,15 +261,27 @@ class Overcooked:
 
     def to_oai_dict(self, state: State) -> dict:
         """overcooked_ai's `OvercookedState.to_dict()` of one unbatched state."""
-        from gamma_coop.overcooked.oai_format import state_to_oai_dict
         return state_to_oai_dict(self, state)
 
     def from_oai_dict(self, d: dict) -> State:
         """A State from overcooked_ai's state dict (1.1.0 or the 2019 legacy format)."""
-        from gamma_coop.overcooked.oai_format import state_from_oai_dict
         return state_from_oai_dict(self, d)
 
     # ---------------------------------------------------------------------------------- observations
+    def action_space(self) -> Discrete:
+        """One player's actions: N, S, E, W, STAY, INTERACT."""
+        return Discrete(NUM_ACTIONS)
+
+    def observation_space(self, encoding: str = "lossless") -> Box:
+        """One player's observation in `encoding`: the lossless grid [W, H, 26] (counts and timers, so its
+        high is the dtype's), or the 96 featurized values."""
+        if encoding == "lossless":
+            dtype = np.dtype(self.obs_dtype)
+            return Box(0, np.iinfo(dtype).max, (self.width, self.height, LOSSLESS_CHANNELS), dtype)
+        if encoding == "featurized":
+            return Box(-np.inf, np.inf, (FEATURIZED_SIZE,), np.dtype(np.float32))
+        raise ValueError(f"encoding must be one of {', '.join(ENCODINGS)}, not {encoding!r}")
+
     def lossless_obs(self, state: State) -> jax.Array:
         """[2, W, H, 26] per-player grids, equal to overcooked_ai's `lossless_state_encoding`."""
         n = self.num_cells
@@ -381,6 +363,21 @@ class Overcooked:
         own_pos = state.pos.astype(jnp.float32)
         return jnp.stack([jnp.concatenate([blocks[0], blocks[1], rel, own_pos[0]]),
                           jnp.concatenate([blocks[1], blocks[0], -rel, own_pos[1]])])
+
+
+def example_obs(layout: str, encoding: str) -> jax.Array:
+    """A zero observation of one player in `encoding` on `layout` (to initialise networks)."""
+    if encoding == "featurized":
+        return jnp.zeros(FEATURIZED_SIZE)
+    grid = L.load_layout(layout)
+    return jnp.zeros((grid.width, grid.height, LOSSLESS_CHANNELS), jnp.uint8)
+
+
+def observe(env, encoding: str, states) -> jax.Array:
+    """Both players' observations [E, 2, ...] of a batch of states [E], in `encoding` ("lossless" or
+    "featurized", a NetConfig.obs or Partner.obs)."""
+    one = env.lossless_obs if encoding == "lossless" else env.featurized_obs
+    return jax.vmap(one)(states)
 
 
 def _random_soup(key: jax.Array, count: int) -> jax.Array:

@@ -326,3 +326,12 @@ def _orientation_state_distances(floor: np.ndarray) -> np.ndarray:
                     dist[start, t] = dist[start, s] + 1
                     queue.append(t)
     return dist
+
+
+def check_layout(name: str) -> str:
+    """A known layout's name (aliases resolved). Study layouts are names, never paths."""
+    name = ALIASES.get(name, name)
+    if name not in layout_names():
+        raise ValueError(f"unknown layout {name!r}; study layouts are names of shipped layouts "
+                         f"(see `gamma layouts`)")
+    return name

@@ -6,11 +6,15 @@ The 2019 human data uses an older dict format (objects keyed by "x,y", soups as 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax.numpy as jnp
 import numpy as np
 
-from gamma_coop.overcooked import env as E
-from gamma_coop.overcooked import layouts as L
+from gamma_coop.overcooked import layouts as L, state as E
+
+if TYPE_CHECKING:  # the game itself imports this module
+    from gamma_coop.overcooked.env import Overcooked
 
 _DIRECTION_INDEX = {tuple(d): i for i, d in enumerate(L.DIRECTIONS.tolist())}
 _OBJECT_CODE = {"onion": E.ONION, "tomato": E.TOMATO, "dish": E.DISH, "soup": E.SOUP}
@@ -35,12 +39,12 @@ def _soup_from_dict(d: dict, cook_time: np.ndarray) -> tuple[int, int, int]:
     return onions, tomatoes, int(tick)
 
 
-def state_from_oai_dict(env: "E.Overcooked", d: dict) -> E.State:
+def state_from_oai_dict(env: "Overcooked", d: dict) -> E.State:
     """Build a State from an overcooked_ai state dict (1.1.0 `to_dict()` or the 2019 legacy format)."""
     return E.State(**{k: jnp.asarray(v) for k, v in numpy_state_from_oai_dict(env, d).items()})
 
 
-def numpy_state_from_oai_dict(env: "E.Overcooked", d: dict) -> dict[str, np.ndarray]:
+def numpy_state_from_oai_dict(env: "Overcooked", d: dict) -> dict[str, np.ndarray]:
     """The fields of `state_from_oai_dict` as numpy arrays (cheap to build in bulk)."""
     layout = env.layout
     n = env.num_cells
@@ -124,7 +128,7 @@ def _orders_list(table) -> list[dict]:
     return [{"ingredients": tuple(sorted(["onion"] * o + ["tomato"] * t))} for o, t in sorted(listed, key=key)]
 
 
-def state_to_oai_dict(env: "E.Overcooked", state: E.State) -> dict:
+def state_to_oai_dict(env: "Overcooked", state: E.State) -> dict:
     """The overcooked_ai 1.1.0 `OvercookedState.to_dict()` of a single (unbatched) state."""
     s = {k: np.asarray(v) for k, v in vars(state).items()}
     recipe_time = env.layout.recipe_time

@@ -17,7 +17,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from gamma_coop.overcooked.env import NUM_ACTIONS, Overcooked
+from gamma_coop.overcooked.state import ENCODINGS
+from gamma_coop.overcooked.env import Overcooked
 
 
 class OvercookedParallelEnv(ParallelEnv):
@@ -25,8 +26,8 @@ class OvercookedParallelEnv(ParallelEnv):
 
     def __init__(self, layout: str = "cramped_room", dynamics: str | None = None, horizon: int = 400,
                  obs: str = "lossless", render_mode: str | None = None, **env_kwargs):
-        if obs not in ("lossless", "featurized"):
-            raise ValueError(f"obs must be 'lossless' or 'featurized', not {obs!r}")
+        if obs not in ENCODINGS:
+            raise ValueError(f"obs must be one of {', '.join(ENCODINGS)}, not {obs!r}")
         self.game = Overcooked(layout, dynamics=dynamics, horizon=horizon, **env_kwargs)
         self.possible_agents = ["agent_0", "agent_1"]
         self.agents = list(self.possible_agents)
@@ -40,14 +41,12 @@ class OvercookedParallelEnv(ParallelEnv):
 
     @functools.lru_cache(maxsize=None)
     def observation_space(self, agent):
-        if self._obs_kind == "lossless":
-            high = np.iinfo(np.dtype(self.game.obs_dtype)).max
-            return spaces.Box(0, high, (self.game.width, self.game.height, 26), np.dtype(self.game.obs_dtype))
-        return spaces.Box(-np.inf, np.inf, (96,), np.float32)
+        space = self.game.observation_space(self._obs_kind)
+        return spaces.Box(space.low, space.high, space.shape, space.dtype)
 
     @functools.lru_cache(maxsize=None)
     def action_space(self, agent):
-        return spaces.Discrete(NUM_ACTIONS)
+        return spaces.Discrete(self.game.action_space().n)
 
     def _observations(self):
         obs = np.asarray(self._observe(self.state))
@@ -68,8 +67,8 @@ class OvercookedParallelEnv(ParallelEnv):
         if missing:
             raise ValueError(f"no action for {sorted(missing)}")
         joint = np.array([int(actions[a]) for a in self.possible_agents], np.int32)
-        if np.any((joint < 0) | (joint >= NUM_ACTIONS)):
-            raise ValueError(f"actions must be in 0..{NUM_ACTIONS - 1}, got {joint.tolist()}")
+        if not self.game.action_space().contains(joint):
+            raise ValueError(f"actions must be in 0..{self.game.action_space().n - 1}, got {joint.tolist()}")
         self._key, key = jax.random.split(self._key)
         self.state, reward, info = self._step(key, self.state, joint)
         done = bool(info["done"])

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from gamma_coop.nets.policy import NetConfig, PolicyNet
-from gamma_coop.overcooked.env import NUM_ACTIONS
+from gamma_coop.overcooked.state import NUM_ACTIONS
 
 
 @dataclasses.dataclass(frozen=True)

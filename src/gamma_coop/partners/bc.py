@@ -9,16 +9,24 @@ and applies the BC agents' unstuck rule (see `policy_partner`).
 from __future__ import annotations
 
 import dataclasses
+import json
 from pathlib import Path
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, second_half
+from gamma_coop.artifacts import MANIFEST, CheckpointError, atomic_write_bytes
+from gamma_coop.data.selection import select_trajectories
+from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, second_half, to_sequences
 from gamma_coop.nets.policy import NetConfig, PolicyNet
-from gamma_coop.populations.artifact import Member, save_population
+from gamma_coop.overcooked import Overcooked
+from gamma_coop.partners.population import Member, load_population, save_population
+from gamma_coop.partners.rollout import Agent, evaluate_pair
+from gamma_coop.progress import track
+from gamma_coop.training import ResumableRun
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,12 +74,13 @@ def split_sequences(sequence_ids: np.ndarray, val_fraction: float, rng: np.rando
     return np.isin(sequence_ids, val)
 
 
-def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCConfig, progress=None) -> BCResult:
+def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCConfig, progress=None,
+             run: Optional[ResumableRun] = None) -> BCResult:
+    """Early-stopped training; `run` checkpoints every epoch (and resumes a run it finds)."""
     net = PolicyNet(cfg.net)
     key = jax.random.PRNGKey(cfg.seed)
     params = net.init(key, jnp.zeros((1, 1)), jnp.asarray(obs[:1]), jnp.ones(1, bool))
     opt = optax.adam(cfg.lr)
-    opt_state = opt.init(params)
     train_x, train_y = jnp.asarray(obs[~is_val]), jnp.asarray(actions[~is_val])
     val_x, val_y = jnp.asarray(obs[is_val]), jnp.asarray(actions[is_val])
     batch = min(cfg.batch, len(train_y))
@@ -98,27 +107,37 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCCo
         val_loss = optax.softmax_cross_entropy_with_integer_labels(logits, val_y).mean()
         return params, opt_state, losses.mean(), val_loss, (logits.argmax(-1) == val_y).mean()
 
-    history, best, best_loss, best_epoch = [], params, np.inf, -1
-    for e in range(cfg.max_epochs):
-        params, opt_state, train_loss, val_loss, val_acc = epoch(params, opt_state, jax.random.fold_in(key, e))
+    state, history, start = {"params": params, "opt_state": opt.init(params), "best": params}, [], 0
+    if run is not None:
+        state, history, start = run.restore(state)
+    best_epoch = int(np.argmin([h["val_loss"] for h in history])) if history else -1
+    best_loss = history[best_epoch]["val_loss"] if history else np.inf
+    stopped = bool(history) and len(history) - 1 - best_epoch >= cfg.patience  # a resumed run that had stopped
+    for e in range(start, cfg.max_epochs if not stopped else start):
+        state["params"], state["opt_state"], train_loss, val_loss, val_acc = epoch(
+            state["params"], state["opt_state"], jax.random.fold_in(key, e))
         history.append({"epoch": e, "train_loss": float(train_loss), "val_loss": float(val_loss),
                         "val_accuracy": float(val_acc)})
         if float(val_loss) < best_loss:
-            best, best_loss, best_epoch = params, float(val_loss), e
+            state["best"], best_loss, best_epoch = state["params"], float(val_loss), e
+        if run is not None:
+            run.save(state, history, e + 1)
         if progress:
             progress(history[-1])
         if e - best_epoch >= cfg.patience:
             break
-    return BCResult(best, history, best_epoch, best_loss, history[best_epoch]["val_accuracy"], int(len(train_y)),
-                    int(len(val_y)))
+    return BCResult(state["best"], history, best_epoch, best_loss, history[best_epoch]["val_accuracy"],
+                    int(len(train_y)), int(len(val_y)))
 
 
 def fit_bc(trajectories, source: str, out: Path, *, seed: int = 0, max_epochs: int = 100, unstuck_steps: int = 3,
-           console=None) -> BCResult:
-    """Train BC on trajectories (both players' sequences, a validation split of them) and save it to `out`.
-    Raises ValueError when the data cannot be split."""
-    from gamma_coop.data.sequences import to_sequences
-    from gamma_coop.progress import track
+           resume: bool = False, console=None) -> BCResult:
+    """Train BC on trajectories (both players' sequences, a validation split of them) and save it to `out`
+    (refused where `out` holds another artifact or an unfinished run, unless `resume`). Raises ValueError when
+    the data cannot be split."""
+    out = Path(out)
+    if (out / MANIFEST).exists() and not resume:
+        raise CheckpointError(f"{out} already holds an artifact ({MANIFEST}); choose another directory")
     seqs = to_sequences(trajectories)
     cfg = BCConfig(max_epochs=max_epochs, unstuck_steps=unstuck_steps, seed=seed)
     obs, actions, sequence = bc_samples(seqs, cfg.obs)
@@ -126,8 +145,10 @@ def fit_bc(trajectories, source: str, out: Path, *, seed: int = 0, max_epochs: i
         is_val = split_sequences(sequence, cfg.val_fraction, np.random.default_rng(seed))
     except ValueError as err:
         raise ValueError(f"{source}: {err}") from None
+    run = ResumableRun(out, {"config": dataclasses.asdict(cfg), "data": seqs.fingerprint(source)}, resume=resume,
+                       what="BC run", counter="epoch")
     with track(f"bc {seqs.env.layout.name}", cfg.max_epochs, "epochs", console=console) as update:
-        result = train_bc(obs, actions, is_val, cfg,
+        result = train_bc(obs, actions, is_val, cfg, run=run,
                           progress=lambda h: update(f"val loss {h['val_loss']:.3f} acc {h['val_accuracy']:.3f}"))
     save_bc(out, result, cfg, seqs, source)
     return result
@@ -160,3 +181,30 @@ def bc_accuracy(net: NetConfig, params, replay: Replayer, windows: np.ndarray, *
         hits = (logits.argmax(-1).reshape(actions.shape) == actions) & mask
         correct, total = correct + int(hits.sum()), total + int(mask.sum())
     return correct / max(total, 1)
+
+
+# Published BC + human-proxy returns over 400 steps (Carroll et al. 2019; the GAMMA issue tracker's summary).
+PUBLISHED_BC_PROXY = {"cramped_room": (81, 93), "asymmetric_advantages": (69, 109), "coordination_ring": (45, 47),
+                      "forced_coordination": (22, 25), "counter_circuit_o_1order": (27, 28)}
+
+
+def fit_human_proxies(layouts: list[str], out: Path, *, episodes: int = 50, seed: int = 0, resume: bool = False,
+                      console=None) -> dict:
+    """bc_train (the 2019 human train split: a training partner) and bc_test (the test split: the held-out human
+    proxy) per layout in out/LAYOUT/bc_{train,test}, and the return of the two paired over 400 steps, beside the
+    published range. Returns {layout: record}; writes out/bc_human.json."""
+    records = {}
+    for layout in layouts:
+        accuracy = {}
+        for split in ("train", "test"):
+            trajectories, source = select_trajectories(f"human:{split}", layout)
+            accuracy[split] = fit_bc(trajectories, source, Path(out) / layout / f"bc_{split}", seed=seed,
+                                     resume=resume, console=console).val_accuracy
+        a, b = (load_population(Path(out) / layout / f"bc_{s}") for s in ("train", "test"))
+        env = Overcooked(a.layout, a.dynamics, horizon=400)
+        pair = evaluate_pair(env, Agent(*a.partner()), Agent(*b.partner()), episodes, jax.random.PRNGKey(seed))
+        records[a.layout] = {"bc_train_val_accuracy": accuracy["train"], "bc_test_val_accuracy": accuracy["test"],
+                             "pair_mean": pair.mean, "pair_se": pair.se, "episodes": 2 * episodes,
+                             "published": PUBLISHED_BC_PROXY.get(a.layout)}
+    atomic_write_bytes(Path(out) / "bc_human.json", json.dumps(records, indent=1).encode())
+    return records

@@ -22,12 +22,11 @@ import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
 
-from gamma_coop.evaluation.play import Agent, play, selfplay_returns
+from gamma_coop.artifacts import load_checkpoint, save_checkpoint
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import policy_partner
-from gamma_coop.populations.artifact import Member, Population, load_population, save_population
-from gamma_coop.populations.presets import selfplay_config
-from gamma_coop.rl.checkpoint import load_checkpoint, save_checkpoint
+from gamma_coop.partners.population import Member, Population, load_population, save_population
+from gamma_coop.partners.rollout import Agent, play, selfplay_returns
 from gamma_coop.rl.loop import train_runs
 from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, PPOConfig, Scenario, make_trainer
 
@@ -39,32 +38,25 @@ EVAL_EPISODES = 8
 @dataclasses.dataclass(frozen=True)
 class ComediJob:
     layout: str
-    preset: str = "quick"
+    ppo: PPOConfig                      # per convention (`gamma_coop.presets.comedi_config`)
     seed: int = 0
     conventions: int = 4
-    total_steps: Optional[int] = None   # per convention; None = 2x the preset's self-play budget
     xp_weight: float = 0.25
     mp_weight: float = 1.0
     choose_every: int = 5               # calls between re-choosing pi_best
-    ppo: Optional[PPOConfig] = None     # replaces the preset's PPO configuration (tests, experiments)
-
-    def ppo_config(self):
-        cfg = self.ppo or selfplay_config(self.preset, self.layout)
-        steps = self.total_steps if self.total_steps is not None else 2 * cfg.total_steps
-        return dataclasses.replace(cfg, total_steps=int(steps))
 
     def scenario(self) -> Scenario:
         return Scenario((SELF_PLAY, dataclasses.replace(CROSS_PLAY, loss_weight=self.xp_weight),
                          dataclasses.replace(MIXED_PLAY, loss_weight=self.mp_weight)), (1.0, 1.0, 1.0))
 
     def to_dict(self) -> dict:
-        return {"method": "comedi", **dataclasses.asdict(self), "ppo": self.ppo_config().to_dict()}
+        return {"method": "comedi", **dataclasses.asdict(self), "ppo": self.ppo.to_dict()}
 
 
 def train_comedi(job: ComediJob, out: Path, resume: bool = False,
                  console: Optional[Console] = None) -> Population:
     out = Path(out)
-    cfg = job.ppo_config()
+    cfg = job.ppo
     env = Overcooked(job.layout, horizon=cfg.horizon)
     finals, members = [], []
     for k in range(job.conventions):

@@ -18,13 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
 
-from gamma_coop.evaluation.play import Agent, selfplay_returns
+from gamma_coop.artifacts import load_checkpoint
 from gamma_coop.nets.policy import PolicyNet
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import policy_partner
-from gamma_coop.populations.artifact import Member, Population, load_population, save_population
-from gamma_coop.populations.presets import selfplay_config
-from gamma_coop.rl.checkpoint import load_checkpoint
+from gamma_coop.partners.population import Member, Population, load_population, save_population
+from gamma_coop.partners.rollout import Agent, selfplay_returns
 from gamma_coop.rl.loop import RunResult, train_runs
 from gamma_coop.rl.ppo import PPOConfig, make_trainer
 
@@ -36,24 +35,16 @@ EVAL_EPISODES = 8
 class PopulationJob:
     method: str                 # "selfplay" | "fcp" | "mep"
     layout: str
-    preset: str = "quick"
+    ppo: PPOConfig              # per run (`gamma_coop.presets.selfplay_config`)
     seed: int = 0
     runs: int = 1               # seeds (self-play, FCP) or members (MEP), trained together
     heldout: int = 0            # of the runs, held out as evaluation partners (final policy only)
     checkpoints: tuple[str, ...] = ("final",)
-    total_steps: Optional[int] = None  # per run; None = the preset's
     entropy_alpha: float = 0.0  # MEP's population-entropy weight
     snapshots: int = 20         # snapshots kept through training, for checkpoint selection
-    ppo: Optional[PPOConfig] = None  # replaces the preset's PPO configuration (tests, experiments)
-
-    def ppo_config(self) -> PPOConfig:
-        cfg = self.ppo or selfplay_config(self.preset, self.layout)
-        if self.total_steps is not None:
-            cfg = dataclasses.replace(cfg, total_steps=int(self.total_steps))
-        return cfg
 
     def to_dict(self) -> dict:
-        return {**dataclasses.asdict(self), "checkpoints": list(self.checkpoints), "ppo": self.ppo_config().to_dict()}
+        return {**dataclasses.asdict(self), "checkpoints": list(self.checkpoints), "ppo": self.ppo.to_dict()}
 
 
 def population_entropy_bonus(net: PolicyNet, alpha: float):
@@ -78,7 +69,7 @@ def train_population(job: PopulationJob, out: Path, resume: bool = False,
     if unknown:
         raise ValueError(f"unknown checkpoint kinds {sorted(unknown)}; choose from {CHECKPOINT_KINDS}")
     out = Path(out)
-    cfg = job.ppo_config()
+    cfg = job.ppo
     env = Overcooked(job.layout, horizon=cfg.horizon)
     bonus = None
     if job.entropy_alpha > 0:

@@ -4,8 +4,6 @@ atomic checkpoints after every jitted call, and bit-identical resume."""
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import time
 from pathlib import Path
 from typing import Callable, Optional
@@ -15,16 +13,10 @@ import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
 
+from gamma_coop.artifacts import load_checkpoint, save_checkpoint
 from gamma_coop.progress import track
-from gamma_coop.rl.checkpoint import CheckpointError, atomic_write_csv, load_checkpoint, save_checkpoint
 from gamma_coop.rl.ppo import Trainer
-
-CHECKPOINT = "checkpoint.npz"
-
-
-def fingerprint(config: dict) -> str:
-    """A short hash of a run's configuration: a checkpoint resumes only the run it was written by."""
-    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+from gamma_coop.training import ResumableRun
 
 
 def summarise_call(metrics: dict, kind_names: list[str]) -> list[dict]:
@@ -40,7 +32,7 @@ def summarise_call(metrics: dict, kind_names: list[str]) -> list[dict]:
                "shaping_weight": float(m["shaping_weight"][r, -1])}
         for k, name in enumerate(kind_names[1:], 1):
             row[f"return_{name}"] = float(returns[k])
-        for key in ("policy_loss", "value_loss", "entropy", "approx_kl"):
+        for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance"):
             row[key] = float(m[key][r].mean())
         pe = m["partner_episodes"][r].sum(0)
         row["partner_returns"] = (m["partner_return_sum"][r].sum(0) / np.maximum(pe, 1)).tolist()
@@ -73,17 +65,9 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     kind_names = [k.name for k in trainer.scenario.kinds]
-    fp = fingerprint(config)
     train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))
-    runner = init_runs(trainer, keys, partner_params)
-    history, start_call = [], 0
-    ckpt = run_dir / CHECKPOINT
-    if ckpt.exists():
-        if not resume:
-            raise CheckpointError(f"{run_dir} already holds a run (checkpoint.npz); pass --resume to continue "
-                                  f"it or choose another output directory")
-        runner, meta = load_checkpoint(ckpt, runner, {"fingerprint": fp})
-        history, start_call = meta["history"], meta["call"]
+    run = ResumableRun(run_dir, config, resume=resume, what="training run", counter="call", csv_rows=_csv_rows)
+    runner, history, start_call = run.restore(init_runs(trainer, keys, partner_params))
     snap_dir = run_dir / "snapshots"
     if snapshot_every and start_call == 0:
         _snapshot(snap_dir, 0, runner.params)
@@ -100,8 +84,7 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
             history.append(rows)
             if snapshot_every and ((call + 1) % snapshot_every == 0 or call + 1 == cfg.num_calls):
                 _snapshot(snap_dir, call + 1, runner.params)
-            save_checkpoint(ckpt, runner, {"fingerprint": fp, "call": call + 1, "history": history})
-            _write_csv(run_dir / "metrics.csv", history)
+            run.save(runner, history, call + 1)
             elapsed = time.perf_counter() - t0
             rate = (call + 1 - start_call) * steps_per_call / max(elapsed, 1e-9)
             returns = [r["return"] for r in rows]
@@ -127,6 +110,6 @@ def load_snapshot(path: Path, template):
     return load_checkpoint(path, template)
 
 
-def _write_csv(path: Path, history: list) -> None:
-    atomic_write_csv(path, [{"call": call + 1, "run": run, **{k: v for k, v in row.items() if not isinstance(v, list)}}
-                            for call, rows in enumerate(history) for run, row in enumerate(rows)])
+def _csv_rows(history: list) -> list[dict]:
+    return [{"call": call + 1, "run": run, **{k: v for k, v in row.items() if not isinstance(v, list)}}
+            for call, rows in enumerate(history) for run, row in enumerate(rows)]

@@ -14,7 +14,10 @@ self-play / cross-play / mixed-play thirds, each with its own reward sign, loss 
     train(runner, partner_params, bonus_params) -> (Runner, metrics)    # `updates_per_call` PPO updates
 
 `train` is one jitted function (rollout, GAE and all SGD epochs inside `lax.scan`); independent runs
-(seeds, population members) are `jax.vmap`ped over the Runner. Feed-forward and recurrent nets share the
+(seeds, population members) are `jax.vmap`ped over the Runner. Inside it, read top to bottom: `new_episodes`
+(the per-episode draw of seat, partner and self-play), `slot_actions` (who plays each slot), `env_step` (one
+step of every env, a `Transition`), then GAE, `loss_fn` and `update` (the rollout, then all epochs of SGD).
+Besides the losses each update logs approx KL, the clip fraction and the critic's explained variance. Feed-forward and recurrent nets share the
 code path: samples are sequences of `chunk_len` steps (1 for feed-forward) whose GRU state is the one the
 rollout had at the chunk start (truncated BPTT), reset at episode starts.
 """
@@ -30,8 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gamma_coop.nets.policy import NetConfig, PolicyNet, observe, with_context
-from gamma_coop.overcooked import Overcooked
+from gamma_coop.nets.policy import NetConfig, PolicyNet, with_context
+from gamma_coop.overcooked import Overcooked, observe
 from gamma_coop.partners import Partner
 
 
@@ -154,6 +157,23 @@ class Runner:
     env_steps: jax.Array
 
 
+@struct.dataclass
+class Transition:
+    """One rollout step of every env, per slot where it has one: [E, 2, ...] (scanned: [T, E, 2, ...])."""
+    obs: jax.Array              # the learner's input in each slot (its observation, plus the context if any)
+    first: jax.Array            # [E] the observation starts an episode
+    hidden: jax.Array           # recurrent state before the step
+    action: jax.Array           # the learner's sampled action in each slot (used where `trains`)
+    log_prob: jax.Array
+    value: jax.Array            # the env kind's critic head
+    reward: jax.Array           # what the learner is trained on: sign x (sparse + w x shaped) + bonus
+    done: jax.Array             # [E] the step ended its episode
+    trains: jax.Array           # the learner played this slot and learns from it
+    episode_return: jax.Array   # [E] sparse return of the episode that ended here (else 0)
+    episode_shaped: jax.Array   # [E] its unweighted shaped return
+    episode_partner: jax.Array  # [E] its partner identity, -1 for a self-play episode
+
+
 def shaping_weight(cfg: PPOConfig, env_steps):
     return jnp.clip(1.0 - env_steps / max(cfg.shaping_horizon, 1), 0.0, 1.0)
 
@@ -180,7 +200,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
                  reward_bonus: Optional[Callable] = None, context=None, context_params=None) -> Trainer:
     """Build the pure init/train functions of one run.
 
-    context (a `gamma_coop.cooperator.zcond.Context`, with its `context_params`) makes a z-conditioned learner:
+    context (a `gamma_coop.partners.zcond.Context`, with its `context_params`) makes a z-conditioned learner:
     each slot's policy also reads context.features of what the other slot's player has done this episode.
 
     reward_bonus(bonus_params, obs [N, ...], actions [N]) -> [N] is added to every learner transition's reward
@@ -202,7 +222,8 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
     kind_shaped, kind_head = per_kind("shaped").astype(jnp.float32), per_kind("value_head")
     any_mixed = any(k.mixed for k in scenario.kinds)
     partner_slots = 2 if any_mixed else 1  # partner acts in slot B, and in slot A too under mixed play
-    train_env = Overcooked(env.layout, env.dynamics, cfg.horizon, random_start_pos=cfg.random_start)
+    # the game the learner plays: the caller's layout and dynamics with this config's horizon and random starts
+    env = Overcooked(env.layout, env.dynamics, cfg.horizon, random_start_pos=cfg.random_start)
 
     def by_slot(x, seat):  # [E, 2(seat), ...] -> [E, 2(slot), ...]
         return jnp.where((seat == 0).reshape(-1, 1, *([1] * (x.ndim - 2))), x, x[:, ::-1])
@@ -226,27 +247,27 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         return jax.tree.map(lambda f, c: jnp.where(_expand(first, c), f, c), fresh_context(), context_state)
 
     # ----------------------------------------------------------------------------------- episodes
-    def new_episodes(key, runner_fields, partner_params, mask):
-        """Fresh seat, partner identity, partner state, switch time and self-play draw for the envs in `mask`."""
+    def new_episodes(key, runner, partner_params, mask):
+        """The runner with a fresh seat, partner identity, partner state, switch time and self-play draw for the
+        envs in `mask` (the others keep theirs)."""
         k_seat, k_id, k_init, k_switch, k_self = jax.random.split(key, 5)
-        seat = jnp.where(mask, jax.random.bernoulli(k_seat, 0.5, (E,)).astype(jnp.int32), runner_fields["seat"])
-        switch = jnp.where(mask, jax.random.randint(k_switch, (E,), 0, cfg.horizon), runner_fields["switch"])
-        self_play = jnp.where(mask, jax.random.bernoulli(k_self, runner_fields["self_play_prob"], (E,)),
-                              runner_fields["self_play"])
+        seat = jnp.where(mask, jax.random.bernoulli(k_seat, 0.5, (E,)).astype(jnp.int32), runner.seat)
+        switch = jnp.where(mask, jax.random.randint(k_switch, (E,), 0, cfg.horizon), runner.switch)
+        self_play = jnp.where(mask, jax.random.bernoulli(k_self, runner.self_play_prob, (E,)), runner.self_play)
+        runner = runner.replace(seat=seat, switch=switch, self_play=self_play)
         if partner is None:
-            return seat, runner_fields["partner_id"], runner_fields["partner_state"], switch, self_play
-        ids = jax.random.categorical(k_id, jnp.log(runner_fields["partner_probs"]), shape=(E,))
-        ids = jnp.where(mask, ids, runner_fields["partner_id"])
+            return runner
+        ids = jax.random.categorical(k_id, jnp.log(runner.partner_probs), shape=(E,))
+        ids = jnp.where(mask, ids, runner.partner_id)
         keys = jax.random.split(k_init, E * partner_slots).reshape(E, partner_slots, -1)
         fresh = jax.vmap(lambda i, ks: jax.vmap(lambda k: partner.init(partner.select(partner_params, i), k))(ks))(
             ids, keys)
-        state = jax.tree.map(lambda f, old: jnp.where(mask.reshape(-1, *([1] * (f.ndim - 1))), f, old),
-                             fresh, runner_fields["partner_state"])
-        return seat, ids, state, switch, self_play
+        state = jax.tree.map(lambda f, old: jnp.where(_expand(mask, f), f, old), fresh, runner.partner_state)
+        return runner.replace(partner_id=ids, partner_state=state)
 
     def init(key, partner_params=None):
         k_params, k_env, k_ep, k_run = jax.random.split(key, 4)
-        env_state = jax.vmap(train_env.reset)(jax.random.split(k_env, E))
+        env_state = jax.vmap(env.reset)(jax.random.split(k_env, E))
         # Shapes only: tracing the observation here would add its whole graph to init's compile time.
         obs = jax.eval_shape(lambda s: learner_obs(observe(env, cfg.net.obs, s), jnp.zeros(E, jnp.int32),
                                                    fresh_context())[:, 0], env_state)
@@ -258,16 +279,14 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
             pstate = jax.tree.map(lambda x: jnp.broadcast_to(x, (E, *x.shape)), dummy)
         else:
             probs, pstate = jnp.ones(1), jnp.zeros((E, partner_slots))
-        fields = dict(seat=jnp.zeros(E, jnp.int32), partner_id=jnp.zeros(E, jnp.int32), partner_state=pstate,
-                      switch=jnp.zeros(E, jnp.int32), partner_probs=probs, self_play=jnp.zeros(E, bool),
-                      self_play_prob=jnp.zeros(()))
-        seat, ids, pstate, switch, self_play = new_episodes(k_ep, fields, partner_params, jnp.ones(E, bool))
-        return Runner(params=params, opt_state=optimizer.init(params), env_state=env_state,
-                      hidden=jnp.zeros((E, 2, H)), first=jnp.ones(E, bool), seat=seat, partner_id=ids,
-                      partner_state=pstate, context=fresh_context(), switch=switch, ep_return=jnp.zeros(E),
-                      ep_shaped=jnp.zeros(E), partner_probs=probs, self_play=self_play, self_play_prob=jnp.zeros(()),
-                      value_stats=jnp.array([0.0, 0.0, 0.0]), key=k_run,
-                      update=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32))
+        runner = Runner(params=params, opt_state=optimizer.init(params), env_state=env_state,
+                        hidden=jnp.zeros((E, 2, H)), first=jnp.ones(E, bool), seat=jnp.zeros(E, jnp.int32),
+                        partner_id=jnp.zeros(E, jnp.int32), partner_state=pstate, context=fresh_context(),
+                        switch=jnp.zeros(E, jnp.int32), ep_return=jnp.zeros(E), ep_shaped=jnp.zeros(E),
+                        partner_probs=probs, self_play=jnp.zeros(E, bool), self_play_prob=jnp.zeros(()),
+                        value_stats=jnp.array([0.0, 0.0, 0.0]), key=k_run,
+                        update=jnp.zeros((), jnp.int32), env_steps=jnp.zeros((), jnp.int32))
+        return new_episodes(k_ep, runner, partner_params, jnp.ones(E, bool))
 
     # ----------------------------------------------------------------------------------- rollout
     def value_denorm(stats, v):
@@ -284,41 +303,46 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         value = jnp.take_along_axis(values, kind_head[:, None, None], -1)[..., 0]
         return h.reshape(E, 2, H), logits.reshape(E, 2, -1), value
 
+    def slot_actions(runner, partner_params, obs_cache, learner_action, k_partner, k_coin):
+        """Who plays each slot this step: (actions [E, 2], trains [E, 2], partner state). Slot A is the learner;
+        slot B is the learner in self-play envs and self-play episodes, else the partner; under mixed play each
+        slot is the learner or the partner by a coin per step until the switch time, the learner after it (only
+        post-switch transitions train)."""
+        learner_plays = jnp.stack([jnp.ones(E, bool), ~kind_partner & ~kind_mixed], 1)
+        if partner is None:
+            return learner_action, learner_plays, runner.partner_state
+        states = runner.env_state
+        if partner.obs not in obs_cache:
+            obs_cache[partner.obs] = observe(env, partner.obs, states)
+        pobs = by_slot(obs_cache[partner.obs], runner.seat)[:, 2 - partner_slots:]
+        keys = jax.random.split(k_partner, E * partner_slots).reshape(E, partner_slots, -1)
+
+        def partner_act(i, s, o, k):
+            p = partner.select(partner_params, i)
+            return jax.vmap(lambda s_, o_, k_: partner.act(p, s_, o_, k_))(s, o, k)
+
+        paction, partner_state = jax.vmap(partner_act)(runner.partner_id, runner.partner_state, pobs, keys)
+        paction = jnp.concatenate([learner_action[:, :2 - partner_slots], paction], 1)
+        coin = jax.random.bernoulli(k_coin, 0.5, (E, 2))
+        after_switch = states.timestep >= runner.switch
+        mixed_learner = coin | after_switch[:, None]
+        learner_plays = jnp.where(kind_mixed[:, None], mixed_learner, learner_plays)
+        learner_plays = learner_plays.at[:, 1].set(learner_plays[:, 1] | (runner.self_play & ~kind_mixed))
+        trains = jnp.where(kind_mixed[:, None], after_switch[:, None], learner_plays)
+        return jnp.where(learner_plays, learner_action, paction), trains, partner_state
+
     def env_step(carry, _):
         runner, partner_params, bonus_params = carry
         key, k_act, k_partner, k_coin, k_env, k_ep = jax.random.split(runner.key, 6)
         states = runner.env_state
-        t = states.timestep
         obs_cache = {cfg.net.obs: observe(env, cfg.net.obs, states)}
         context_state = reset_context(runner.context, runner.first)
         obs = learner_obs(obs_cache[cfg.net.obs], runner.seat, context_state)
         hidden, logits, value = policy_step(runner.params, runner.hidden, obs, runner.first)
         learner_action = jax.random.categorical(k_act, logits)
         log_probs = jax.nn.log_softmax(logits)
-
-        learner_plays = jnp.stack([jnp.ones(E, bool), ~kind_partner & ~kind_mixed], 1)
-        trains = learner_plays
-        partner_state = runner.partner_state
-        action = learner_action
-        if partner is not None:
-            if partner.obs not in obs_cache:
-                obs_cache[partner.obs] = observe(env, partner.obs, states)
-            pobs = by_slot(obs_cache[partner.obs], runner.seat)[:, 2 - partner_slots:]
-            keys = jax.random.split(k_partner, E * partner_slots).reshape(E, partner_slots, -1)
-
-            def partner_act(i, s, o, k):
-                p = partner.select(partner_params, i)
-                return jax.vmap(lambda s_, o_, k_: partner.act(p, s_, o_, k_))(s, o, k)
-
-            paction, partner_state = jax.vmap(partner_act)(runner.partner_id, partner_state, pobs, keys)
-            paction = jnp.concatenate([learner_action[:, :2 - partner_slots], paction], 1)
-            coin = jax.random.bernoulli(k_coin, 0.5, (E, 2))
-            after_switch = t >= runner.switch
-            mixed_learner = coin | after_switch[:, None]
-            learner_plays = jnp.where(kind_mixed[:, None], mixed_learner, learner_plays)
-            learner_plays = learner_plays.at[:, 1].set(learner_plays[:, 1] | (runner.self_play & ~kind_mixed))
-            trains = jnp.where(kind_mixed[:, None], after_switch[:, None], learner_plays)
-            action = jnp.where(learner_plays, learner_action, paction)
+        action, trains, partner_state = slot_actions(runner, partner_params, obs_cache, learner_action, k_partner,
+                                                     k_coin)
 
         joint = by_slot(action, runner.seat)  # slot order -> seat order (the swap is its own inverse)
         if context is not None:  # each slot watches the other's observation and action
@@ -327,7 +351,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
             other_obs = by_slot(obs_cache[context.obs], runner.seat)[:, ::-1]
             update = lambda state, o, a: context.update(context_params, state, o, a)
             context_state = per_slot(update)(context_state, other_obs, action[:, ::-1])
-        next_states, _, info = jax.vmap(train_env.step_autoreset)(jax.random.split(k_env, E), states, joint)
+        next_states, _, info = jax.vmap(env.step_autoreset)(jax.random.split(k_env, E), states, joint)
         done = info["done"]
         team_sparse = info["sparse_reward"].sum(-1)
         shaped = by_slot(info["shaped_reward"], runner.seat)
@@ -339,19 +363,14 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
 
         ep_return = runner.ep_return + team_sparse
         ep_shaped = runner.ep_shaped + shaped.sum(-1)
-        fields = dict(seat=runner.seat, partner_id=runner.partner_id, partner_state=partner_state,
-                      switch=runner.switch, partner_probs=runner.partner_probs, self_play=runner.self_play,
-                      self_play_prob=runner.self_play_prob)
-        seat, ids, partner_state, switch, self_play = new_episodes(k_ep, fields, partner_params, done)
-        transition = dict(
+        transition = Transition(
             obs=obs, first=runner.first, hidden=runner.hidden, action=learner_action,
             log_prob=jnp.take_along_axis(log_probs, learner_action[..., None], -1)[..., 0],
             value=value, reward=reward, done=done, trains=trains,
             episode_return=jnp.where(done, ep_return, 0.0), episode_shaped=jnp.where(done, ep_shaped, 0.0),
-            episode_partner=jnp.where(runner.self_play, -1, runner.partner_id))  # -1: a self-play episode
-        runner = runner.replace(env_state=next_states, hidden=hidden, first=done, seat=seat, partner_id=ids,
-                                partner_state=partner_state, context=context_state, switch=switch,
-                                self_play=self_play,
+            episode_partner=jnp.where(runner.self_play, -1, runner.partner_id))
+        runner = new_episodes(k_ep, runner.replace(partner_state=partner_state), partner_params, done)
+        runner = runner.replace(env_state=next_states, hidden=hidden, first=done, context=context_state,
                                 ep_return=jnp.where(done, 0.0, ep_return), ep_shaped=jnp.where(done, 0.0, ep_shaped),
                                 key=key, env_steps=runner.env_steps + E)
         return (runner, partner_params, bonus_params), transition
@@ -392,8 +411,10 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         denom = jnp.maximum(jnp.sum(batch["mask"]), 1.0)
         mean = lambda x: jnp.sum(w * x) / denom
         loss = mean(pg) + cfg.vf_coef * mean(vl) - cfg.ent_coef * mean(entropy)
-        approx_kl = jnp.sum(batch["mask"] * ((ratio - 1) - jnp.log(ratio))) / denom
-        return loss, dict(policy_loss=mean(pg), value_loss=mean(vl), entropy=mean(entropy), approx_kl=approx_kl)
+        masked = lambda x: jnp.sum(batch["mask"] * x) / denom
+        return loss, dict(policy_loss=mean(pg), value_loss=mean(vl), entropy=mean(entropy),
+                          approx_kl=masked((ratio - 1) - jnp.log(ratio)),
+                          clip_fraction=masked((jnp.abs(ratio - 1) > cfg.clip_eps).astype(jnp.float32)))
 
     def update(carry, _):
         runner, partner_params, bonus_params = carry
@@ -403,11 +424,13 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
                               reset_context(runner.context, runner.first))
         _, _, last_value = policy_step(runner.params, runner.hidden, obs_now, runner.first)
         stats = runner.value_stats
-        advantage, target = gae(value_denorm(stats, traj["value"]), traj["reward"], traj["done"].astype(jnp.float32),
-                                value_denorm(stats, last_value), cfg.gamma, cfg.gae_lambda)
+        values = value_denorm(stats, traj.value)
+        advantage, target = gae(values, traj.reward, traj.done.astype(jnp.float32), value_denorm(stats, last_value),
+                                cfg.gamma, cfg.gae_lambda)
         if cfg.value_norm:
-            stats = _update_value_stats(stats, target, traj["trains"])
-        mask = traj["trains"].astype(jnp.float32)  # [T, E, 2]
+            stats = _update_value_stats(stats, target, traj.trains)
+        mask = traj.trains.astype(jnp.float32)  # [T, E, 2]
+        explained = explained_variance(values, target, mask)
         advantage = _normalise_per_kind(advantage, mask, kinds, len(scenario.kinds))
 
         L = cfg.chunk_len
@@ -417,12 +440,12 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
             x = x.reshape(C, L, E * 2, *x.shape[3:])
             return jnp.swapaxes(x, 0, 1).reshape(L, C * E * 2, *x.shape[3:])
 
-        batch = dict(obs=traj["obs"], action=traj["action"], log_prob=traj["log_prob"],
-                     value=traj["value"], advantage=advantage, target=target, mask=mask,
+        batch = dict(obs=traj.obs, action=traj.action, log_prob=traj.log_prob,
+                     value=traj.value, advantage=advantage, target=target, mask=mask,
                      weight=mask * kind_weight[None, :, None],
-                     first=jnp.broadcast_to(traj["first"][:, :, None], (T, E, 2)))
+                     first=jnp.broadcast_to(traj.first[:, :, None], (T, E, 2)))
         batch = {k: to_sequences(v) for k, v in batch.items()}
-        batch["hidden0"] = traj["hidden"].reshape(C, L, E * 2, H)[:, 0].reshape(C * E * 2, H)
+        batch["hidden0"] = traj.hidden.reshape(C, L, E * 2, H)[:, 0].reshape(C * E * 2, H)
         batch["head"] = jnp.tile(jnp.repeat(kind_head, 2), C)
         num_seq = C * E * 2
 
@@ -444,6 +467,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         runner = runner.replace(params=params, opt_state=opt_state, value_stats=stats, key=key,
                                 update=runner.update + 1)
         metrics = {k: v.mean() for k, v in losses.items()}
+        metrics["explained_variance"] = explained
         metrics.update(_episode_metrics(traj, kinds, len(scenario.kinds),
                                         partner.num_identities if partner is not None else 1))
         metrics["shaping_weight"] = shaping_weight(cfg, runner.env_steps)
@@ -477,16 +501,24 @@ def gae(values, rewards, dones, last_value, gamma: float, lam: float):
     return adv, adv + values
 
 
-def _episode_metrics(traj, kinds, num_kinds, num_partners):
+def explained_variance(values, targets, mask):
+    """1 - Var(target - value) / Var(target) over the trained samples: 1 for a perfect critic, 0 for one that
+    predicts the mean, negative for a worse one."""
+    n = jnp.maximum(mask.sum(), 1.0)
+    var = lambda x: jnp.sum(mask * jnp.square(x - jnp.sum(mask * x) / n)) / n
+    return 1.0 - var(targets - values) / jnp.maximum(var(targets), 1e-8)
+
+
+def _episode_metrics(traj: Transition, kinds, num_kinds, num_partners):
     """Sums and counts of the episodes that ended in this rollout, per env kind and per partner identity,
     so callers can average over any window of updates."""
-    done = traj["done"].astype(jnp.float32)                       # [T, E]
+    done = traj.done.astype(jnp.float32)                       # [T, E]
     of_kind = (kinds[None, :, None] == jnp.arange(num_kinds)).astype(jnp.float32)  # [1, E, K]
-    ret = traj["episode_return"][..., None]
+    ret = traj.episode_return[..., None]
     out = {"episodes": jnp.sum(done[..., None] * of_kind, (0, 1)),
            "return_sum": jnp.sum(ret * of_kind, (0, 1)),
-           "shaped_sum": jnp.sum(traj["episode_shaped"][..., None] * of_kind, (0, 1))}
-    by_partner = (traj["episode_partner"][..., None] == jnp.arange(num_partners)) * done[..., None]
+           "shaped_sum": jnp.sum(traj.episode_shaped[..., None] * of_kind, (0, 1))}
+    by_partner = (traj.episode_partner[..., None] == jnp.arange(num_partners)) * done[..., None]
     out["partner_episodes"] = jnp.sum(by_partner, (0, 1))
     out["partner_return_sum"] = jnp.sum(by_partner * ret, (0, 1))
     return out

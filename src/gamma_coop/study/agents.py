@@ -1,10 +1,7 @@
-"""Agent sources for the study: a source string -> a `StudyAgent` (a Partner, its params, the identities it draws
-from). One loader per kind of artifact, registered by its prefix, so a new kind (a BC model, a Cooperator) is one
-more function:
-
-    population:DIR[:MEMBER]   members of a population directory (without MEMBER: one member drawn per game)
-    scripted:random | scripted:stay | scripted:ACTION   uniformly random, or always one action (N S E W STAY INTERACT)
-    human                     another participant (a human-human round); not loaded as a Partner
+"""Agent sources for the study: a partner source (`gamma_coop.sources`: population:DIR[:MEMBER],
+vae:DIR[:SAMPLER], scripted:random | scripted:ACTION, or human for another participant) -> a `StudyAgent` (a
+Partner, its params, the identities it draws from; without a member, one of all the population's members is
+drawn per game).
 
 Paths must lie under the study's agent roots: `..` and absolute paths elsewhere are refused.
 """
@@ -12,17 +9,11 @@ Paths must lie under the study's agent roots: `..` and absolute paths elsewhere 
 from __future__ import annotations
 
 import dataclasses
-import re
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
-import jax.numpy as jnp
-
-from gamma_coop.overcooked.env import ACTION_NAMES
-from gamma_coop.partners import Partner, constant_partner, random_partner
-
-HUMAN = "human"
-_MEMBER_PATTERN = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
+from gamma_coop.partners import Partner
+from gamma_coop.sources import HUMAN, PartnerSource, SourceError
 
 
 class AgentSourceError(ValueError):
@@ -39,32 +30,13 @@ class StudyAgent:
     dynamics: Optional[str] = None
 
 
-Loader = Callable[[str, Path, list[Path]], StudyAgent]  # (source, config folder, agent roots)
-LOADERS: dict[str, Loader] = {}
-
-
-def loader(kind: str):
-    def register(fn: Loader) -> Loader:
-        LOADERS[kind] = fn
-        return fn
-    return register
-
-
-def _split(source: str) -> tuple[str, str]:
-    kind, _, rest = source.partition(":")
-    if source == HUMAN:
-        return HUMAN, ""
-    if kind not in LOADERS:
-        raise AgentSourceError(f"agent source {source!r}: unknown kind {kind!r}; "
-                               f"use one of {', '.join(sorted(LOADERS))} (KIND:...) or {HUMAN!r}")
-    return kind, rest
+def is_human(source: str) -> bool:
+    return source == HUMAN
 
 
 def resolve_under_roots(source: str, path_text: str, base_dir: Path, roots: list[Path]) -> Path:
     """The artifact folder a source names (relative to the config's folder), which must lie inside one of
     `roots` once symlinks and `..` are resolved."""
-    if not path_text:
-        raise AgentSourceError(f"agent source {source!r}: no path")
     path = (base_dir / path_text).resolve()
     if any(path.is_relative_to(root) for root in roots):
         return path
@@ -72,64 +44,26 @@ def resolve_under_roots(source: str, path_text: str, base_dir: Path, roots: list
                            f"({', '.join(str(r) for r in roots)})")
 
 
-def check_source(source: str, base_dir: Path, roots: list[Path]) -> None:
-    """Validate a source string without loading it (the config check): kind, names, paths inside the roots."""
-    kind, rest = _split(source)
-    if kind == "population":
-        path_text, _, member = rest.partition(":")
-        resolve_under_roots(source, path_text, base_dir, roots)
-        if member and not _MEMBER_PATTERN.match(member):
-            raise AgentSourceError(f"agent source {source!r}: bad member id {member!r}")
-    elif kind == "scripted":
-        _scripted_action(source, rest)
-
-
-def is_human(source: str) -> bool:
-    return source == HUMAN
+def check_source(source: str, base_dir: Path, roots: list[Path]) -> PartnerSource:
+    """Validate a source string without loading it (the config check): kind, names, paths inside the roots.
+    Returns it parsed, its path resolved."""
+    try:
+        parsed = PartnerSource.parse(source)
+        if parsed.kind == "scripted":
+            parsed.scripted_action  # noqa: B018 (raises for an unknown action)
+    except SourceError as err:
+        raise AgentSourceError(str(err).replace("partner source", "agent source", 1)) from None
+    if parsed.path:
+        parsed = dataclasses.replace(parsed, path=str(resolve_under_roots(source, parsed.path, base_dir, roots)))
+    return parsed
 
 
 def load_agent(source: str, base_dir: Path, roots: list[Path]) -> StudyAgent:
-    kind, rest = _split(source)
-    if kind == HUMAN:
+    parsed = check_source(source, base_dir, roots)
+    if parsed.kind == HUMAN:
         raise AgentSourceError("a human partner is not loaded as an agent")
-    check_source(source, base_dir, roots)
-    return LOADERS[kind](source, base_dir, roots)
-
-
-def _scripted_action(source: str, name: str) -> Optional[int]:
-    """None for random, else the constant action."""
-    if name == "random":
-        return None
-    names = {n.lower(): i for i, n in enumerate(ACTION_NAMES)}
-    if name.lower() not in names:
-        raise AgentSourceError(f"agent source {source!r}: scripted agents are random, stay or one of "
-                               f"{', '.join(ACTION_NAMES)}")
-    return names[name.lower()]
-
-
-@loader("scripted")
-def _load_scripted(source: str, base_dir: Path, roots: list[Path]) -> StudyAgent:
-    name = source.partition(":")[2]
-    action = _scripted_action(source, name)
-    partner = random_partner() if action is None else constant_partner(action)
-    return StudyAgent(source, partner, jnp.zeros((1, 1)), (name,))
-
-
-@loader("population")
-def _load_population(source: str, base_dir: Path, roots: list[Path]) -> StudyAgent:
-    from gamma_coop.populations.artifact import load_population
-    from gamma_coop.rl.checkpoint import CheckpointError
-    path_text, _, member = source.partition(":")[2].partition(":")
-    path = resolve_under_roots(source, path_text, base_dir, roots)
     try:
-        population = load_population(path)
-    except CheckpointError as err:
-        raise AgentSourceError(f"agent source {source!r}: {err}") from None
-    partner, params = population.partner("all")
-    ids = tuple(m.id for m in population.members)
-    if member:
-        if member not in ids:
-            raise AgentSourceError(f"agent source {source!r}: no member {member!r}; members are {', '.join(ids)}")
-        params = partner.select(params, jnp.asarray([ids.index(member)]))  # keeps the identity axis, length 1
-        ids = (member,)
-    return StudyAgent(source, partner, params, ids, population.layout, population.dynamics)
+        loaded = parsed.load(default="all")
+    except SourceError as err:
+        raise AgentSourceError(f"agent source {source!r}: {str(err).partition(': ')[2]}") from None
+    return StudyAgent(source, loaded.partner, loaded.params, loaded.identities, loaded.layout, loaded.dynamics)

@@ -113,7 +113,7 @@ def untrained_population(folder: Path, layout: str, net: dict = PAPER_NET) -> Pa
 
     from gamma_coop.nets.policy import NetConfig, PolicyNet
     from gamma_coop.overcooked import Overcooked
-    from gamma_coop.populations.artifact import Member, save_population
+    from gamma_coop.partners.population import Member, save_population
     env = Overcooked(layout)
     net = NetConfig(**net)
     obs = jnp.zeros((1, env.width, env.height, 26))
@@ -189,7 +189,7 @@ def busy_processes(limit: int = 5) -> list[str]:
 def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150, horizon: int = 400,
               agent: str = "untrained", folder: Optional[Path] = None, net: dict = PAPER_NET,
               progress=lambda message: None) -> BenchResult:
-    from gamma_coop.study.storage import COMPLETE, Database, Game, StepRow
+    from gamma_coop.study.storage import COMPLETE, Database, GameRecord, StepRow
     from sqlalchemy import select
     folder = Path(folder or tempfile.mkdtemp(prefix="study-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -210,7 +210,7 @@ def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150,
         others = busy_processes()
     db = Database(f"sqlite:///{folder / 'study.db'}")
     with db.session() as s:
-        rows = s.scalars(select(Game)).all()
+        rows = s.scalars(select(GameRecord)).all()
         intervals, recorded = [], 0
         for g in rows:
             at = np.array(s.scalars(select(StepRow.at_ms).where(StepRow.game_id == g.id).order_by(StepRow.t)).all())

@@ -148,8 +148,8 @@ class StudyConfig(_Strict):
 
 def parse_config(data: dict, base_dir: Path = Path("."), source: str = "<config>") -> StudyConfig:
     """A validated StudyConfig from a parsed TOML dict; layouts and agent sources are checked too."""
+    from gamma_coop.overcooked.layouts import check_layout
     from gamma_coop.study.agents import AgentSourceError, check_source
-    from gamma_coop.study.protocol import check_layout
     try:
         config = StudyConfig(**data, base_dir=Path(base_dir).resolve())
     except ValidationError as err:

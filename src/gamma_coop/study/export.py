@@ -14,27 +14,29 @@ import numpy as np
 from sqlalchemy import select
 
 from gamma_coop.data.store import Trajectory, save_trajectories
-from gamma_coop.study.storage import COMPLETE, INCOMPLETE, Database, Game, Participant, StepRow, state_from_json
+from gamma_coop.study.errors import StudyError
+from gamma_coop.study.storage import (COMPLETE, INCOMPLETE, Database, GameRecord, Participant, StepRow,
+                                      state_from_json)
 
 
-class NoGamesError(ValueError):
-    pass
+class NoGamesError(StudyError, ValueError, status=404):
+    """No games to export (the admin export answers 404)."""
 
 
 def select_games(db: Database, practice: bool = False, incomplete: bool = False,
-                 attentive_only: bool = False) -> list[Game]:
+                 attentive_only: bool = False) -> list[GameRecord]:
     statuses = [COMPLETE, INCOMPLETE] if incomplete else [COMPLETE]
     kinds = ["game", "practice"] if practice else ["game"]
     with db.session() as s:
-        games = list(s.scalars(select(Game).where(Game.status.in_(statuses), Game.kind.in_(kinds))
-                               .order_by(Game.started_at)))
+        games = list(s.scalars(select(GameRecord).where(GameRecord.status.in_(statuses), GameRecord.kind.in_(kinds))
+                               .order_by(GameRecord.started_at)))
         if attentive_only:
             failed = set(s.scalars(select(Participant.id).where(Participant.attention_passed.is_(False))))
             games = [g for g in games if not {g.participant0_id, g.participant1_id} & failed]
     return games
 
 
-def game_trajectory(db: Database, game: Game) -> Trajectory:
+def game_trajectory(db: Database, game: GameRecord) -> Trajectory:
     with db.session() as s:
         rows = np.array(s.execute(select(StepRow.t, StepRow.action0, StepRow.action1, StepRow.reward)
                                   .where(StepRow.game_id == game.id).order_by(StepRow.t)).all(),

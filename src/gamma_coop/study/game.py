@@ -25,9 +25,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gamma_coop.nets.policy import observe
 from gamma_coop.overcooked import layouts as L
-from gamma_coop.overcooked.env import NUM_ACTIONS, SOUP, STAY, Overcooked, State
+from gamma_coop.overcooked.env import Overcooked, observe
+from gamma_coop.overcooked.state import NUM_ACTIONS, SOUP, STAY, State
 from gamma_coop.study.agents import StudyAgent
 
 

@@ -12,7 +12,7 @@ import dataclasses
 import random
 from typing import Optional
 
-from gamma_coop.overcooked.layouts import ALIASES, layout_names
+from gamma_coop.overcooked.layouts import check_layout
 from gamma_coop.study.config import StudyConfig
 
 AGREE_SCALE = ("Strongly disagree", "Disagree", "Neutral", "Agree", "Strongly agree")
@@ -29,15 +29,6 @@ MAX_TEXT_ANSWER = 2000
 
 class AnswerError(ValueError):
     """Answers that do not fit the page's questions; the message names the question."""
-
-
-def check_layout(name: str) -> str:
-    """A known layout's name (aliases resolved). Study layouts are names, never paths."""
-    name = ALIASES.get(name, name)
-    if name not in layout_names():
-        raise ValueError(f"unknown layout {name!r}; study layouts are names of shipped layouts "
-                         f"(see `gamma layouts`)")
-    return name
 
 
 @dataclasses.dataclass(frozen=True)

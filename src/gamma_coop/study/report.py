@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy import select
 
-from gamma_coop.evaluation.play import mean_se
+from gamma_coop.partners.rollout import mean_se
 from gamma_coop.evaluation.stats import holm
 from gamma_coop.study.export import select_games
 from gamma_coop.study.protocol import LIKERT_QUESTIONS

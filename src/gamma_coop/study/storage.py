@@ -25,7 +25,7 @@ from sqlalchemy import JSON, Float, ForeignKey, Integer, String, UniqueConstrain
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
 
-from gamma_coop.overcooked.env import State
+from gamma_coop.overcooked.state import State
 
 log = logging.getLogger("gamma_coop.study")
 
@@ -54,7 +54,8 @@ class Participant(Base):
     finished_at: Mapped[Optional[datetime]]
 
 
-class Game(Base):
+class GameRecord(Base):
+    """One game as stored (the live game is game.Game); its table keeps the name `games`."""
     __tablename__ = "games"
     id: Mapped[str] = mapped_column(String(32), primary_key=True)
     participant0_id: Mapped[Optional[int]] = mapped_column(ForeignKey("participants.id"), index=True)
@@ -135,7 +136,7 @@ class Database:
     def mark_interrupted_games(self) -> int:
         """Games left running by a previous server (killed, crashed) are incomplete. Returns how many."""
         with self.session.begin() as s:
-            return s.execute(update(Game).where(Game.status == RUNNING)
+            return s.execute(update(GameRecord).where(GameRecord.status == RUNNING)
                              .values(status=INCOMPLETE, ended_at=_now())).rowcount
 
     def close(self) -> None:
@@ -166,7 +167,7 @@ class Recorder:
         self._thread = threading.Thread(target=self._run, name="study-recorder", daemon=True)
         self._thread.start()
 
-    def add_game(self, game: Game) -> None:
+    def add_game(self, game: GameRecord) -> None:
         self._queue.put(game)
 
     def add_step(self, game_id: str, t: int, actions: tuple[int, int], reward: float, at_ms: float) -> None:
@@ -208,7 +209,7 @@ class Recorder:
                     for item in batch:
                         if isinstance(item, _Finish):
                             s.flush()
-                            s.execute(update(Game).where(Game.id == item.game_id).values(
+                            s.execute(update(GameRecord).where(GameRecord.id == item.game_id).values(
                                 status=item.status, score=item.score, agent_late_steps=item.agent_late_steps,
                                 rejected_messages=item.rejected_messages, ended_at=_now()))
                             for participant_id, step, to_step in item.advance:  # only from where it stood

@@ -1,23 +1,44 @@
-"""Checkpoints: any pytree of arrays plus JSON metadata in one .npz, written atomically (temp file, fsync,
-rename), so a kill at any moment leaves either the old checkpoint or the new one, never a torn file."""
+"""Artifacts on disk, for every layer: checkpoints (any pytree of arrays plus JSON metadata in one .npz),
+manifests, CSV metrics, configuration fingerprints and the code version. Every file is written atomically
+(temp file, fsync, rename), so a kill at any moment leaves either the old file or the new one, never a torn one."""
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
+import subprocess
 import zipfile
 from pathlib import Path
 
 import jax
 import numpy as np
 
+import gamma_coop
+
 FORMAT = "gamma-checkpoint-v1"
 
 
 class CheckpointError(Exception):
     """A checkpoint that is missing, corrupt, or does not belong to this run."""
+
+
+def fingerprint(config: dict) -> str:
+    """A short hash of a configuration: a checkpoint resumes only the run it was written by, a cached stage is
+    kept only for the configuration it was made with."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def code_version() -> str:
+    """The package version, with the git revision when run from a checkout (recorded in every manifest)."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        rev = ""
+    return f"{gamma_coop.__version__}+{rev}" if rev else gamma_coop.__version__
 
 
 def _leaves(tree):

@@ -14,8 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gamma_coop.nets.policy import observe
-from gamma_coop.overcooked import EVENTS, Overcooked
+from gamma_coop.overcooked import EVENTS, Overcooked, observe
 from gamma_coop.partners import Partner
 
 

@@ -5,8 +5,6 @@ manifest (method, layout, dynamics, members, checkpoint kinds, training returns,
 from __future__ import annotations
 
 import dataclasses
-import functools
-import subprocess
 import time
 from pathlib import Path
 
@@ -14,13 +12,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import gamma_coop
-from gamma_coop.nets.policy import NetConfig, PolicyNet, example_obs, with_context
-from gamma_coop.partners import Partner, policy_partner
-from gamma_coop.rl.checkpoint import (CheckpointError, load_checkpoint, read_manifest, save_checkpoint,
-                                      write_manifest)
+from gamma_coop.artifacts import (CheckpointError, code_version, load_checkpoint, read_manifest, save_checkpoint,
+                                  write_manifest)
+from gamma_coop.nets.policy import NetConfig, PolicyNet, with_context
+from gamma_coop.overcooked import example_obs
+from gamma_coop.partners.base import Partner, policy_partner
 
 PARAMS = "params.npz"
+SELECTIONS = ("all", "train", "heldout")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,44 +45,45 @@ class Population:
     manifest: dict
 
     def indices(self, which: str = "all") -> np.ndarray:
-        if which not in ("all", "train", "heldout"):
-            raise ValueError(f"which must be all, train or heldout, not {which!r}")
+        """Member indices of a selection: all, train (not held out), heldout, or one member's id."""
+        ids = [m.id for m in self.members]
+        if which in ids:
+            return np.asarray([ids.index(which)], np.int64)
+        if which not in SELECTIONS:
+            raise ValueError(f"{self.path}: no member {which!r}; choose {', '.join(SELECTIONS)} or a member "
+                             f"({', '.join(ids)})")
         keep = [i for i, m in enumerate(self.members)
                 if which == "all" or (m.heldout if which == "heldout" else not m.heldout)]
         return np.asarray(keep, np.int64)
 
-    @functools.cached_property
-    def _context_vae(self):
-        """The VAE a z-conditioned Cooperator infers its partner's z with, read once (learning curves ask for
-        the partner at every snapshot)."""
-        from gamma_coop.generative.vae import load_vae
-        return load_vae(Path(self.manifest["context"]["vae"]))
+    def best_member(self) -> int:
+        """The training member with the best self-play return among the final ones (any member if none is)."""
+        finals = [i for i, m in enumerate(self.members) if m.checkpoint == "final" and not m.heldout]
+        return max(finals or range(len(self.members)), key=lambda i: self.members[i].train_return)
 
-    def partner(self, which: str = "all", greedy: bool = False, params=None) -> tuple[Partner, object]:
-        """(Partner, params) over the chosen members, identities 0..k-1 in manifest order; `params` replaces the
-        members' final params (a training snapshot, for learning curves)."""
+    @property
+    def context(self) -> dict | None:
+        """A z-conditioned Cooperator's context (the VAE whose encoder infers its partner's z), else None; such a
+        population plays through `gamma_coop.sources`, which can load that VAE."""
+        return self.manifest.get("context")
+
+    def select(self, which: str = "all", params=None):
+        """The chosen members' params (identities 0..k-1 in manifest order); `params` replaces the members' final
+        params (a training snapshot, for learning curves)."""
         idx = self.indices(which)
         if len(idx) == 0:
             raise ValueError(f"{self.path}: the population has no {which} members")
-        params = jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params if params is None else params)
-        if "context" in self.manifest:  # a z-conditioned Cooperator: it infers its partner's z with a VAE
-            from gamma_coop.cooperator.zcond import online_encoder, zcond_partner
-            vae = self._context_vae
-            return (zcond_partner(self.net, len(idx), online_encoder(vae.net)),
-                    {"policy": params, "context": vae.params["encoder"]})
+        return jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params if params is None else params)
+
+    def partner(self, which: str = "all", greedy: bool = False, params=None) -> tuple[Partner, object]:
+        """(Partner, params) over the chosen members (see `select`)."""
+        if self.context is not None:
+            raise ValueError(f"{self.path}: a z-conditioned Cooperator; load it with gamma_coop.sources")
+        params = self.select(which, params)
         # named by method, not by path: equal members of different artifacts share one Partner, hence one
         # compiled rollout (the pipeline evaluates a dozen Cooperators in one process)
-        return policy_partner(self.net, len(idx), greedy, name=self.method,
+        return policy_partner(self.net, len(jax.tree.leaves(params)[0]), greedy, name=self.method,
                               unstuck_steps=int(self.manifest.get("unstuck_steps", 0))), params
-
-
-def code_version() -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).parent).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        rev = ""
-    return f"{gamma_coop.__version__}+{rev}" if rev else gamma_coop.__version__
 
 
 def save_population(path: Path, *, method: str, layout: str, dynamics: str, horizon: int, net: NetConfig,

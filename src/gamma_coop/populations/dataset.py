@@ -3,12 +3,14 @@ both seats), stochastic actions, written to the trajectory store."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import jax
 import numpy as np
 
-from gamma_coop.data.store import Trajectory
-from gamma_coop.evaluation.play import Agent, play_joint
+from gamma_coop.data.store import Trajectory, save_trajectories
 from gamma_coop.overcooked import Overcooked
+from gamma_coop.partners.rollout import Agent, play_joint
 
 
 def pair_schedule(num_members: int, episodes: int, rng: np.random.Generator) -> np.ndarray:
@@ -64,4 +66,13 @@ def collect_population(pop, env: Overcooked, episodes: int, heldout_episodes: in
                           progress=lambda n: update(f"{n} episodes", advance=n))
         trajectories += got
         rows.append((split, len(members), len(got), float(np.mean([t.rewards.sum() for t in got]))))
+    return trajectories, rows
+
+
+def write_population_dataset(pop, out: Path, episodes: int, heldout_episodes: int, seed: int,
+                             console=None) -> tuple[list[Trajectory], list[tuple]]:
+    """`collect_population` on the population's own game, saved as one trajectory file `out`."""
+    env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
+    trajectories, rows = collect_population(pop, env, episodes, heldout_episodes, seed, console=console)
+    save_trajectories(out, trajectories, extra={"population": str(pop.path), "method": pop.method})
     return trajectories, rows

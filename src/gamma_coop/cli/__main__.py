@@ -1,0 +1,3 @@
+from gamma_coop.cli.app import app
+
+app()

@@ -1,0 +1,46 @@
+"""The `gamma` command: the root app and its groups, one module each (data, train, eval, vae, bench, run; the
+study's own group lives in gamma_coop.study.cli). Each command parses its arguments, calls one library function
+and prints; the library is imported inside the commands, so `gamma --help` stays fast."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from gamma_coop.cli import bench, data, evaluate, run, train, vae
+from gamma_coop.study.cli import bench_study, play, study_app  # imports only typer and rich
+
+app = typer.Typer(help="GAMMA: learning to cooperate with humans using generative agents.", no_args_is_help=True,
+                  pretty_exceptions_enable=False)
+for module in (data, run):
+    module.register(app)
+app.add_typer(data.app, name="data")
+app.add_typer(train.app, name="train")
+app.add_typer(evaluate.app, name="eval")
+app.add_typer(vae.app, name="vae")
+app.add_typer(bench.app, name="bench")
+app.add_typer(study_app, name="study")
+app.command("play")(play)
+bench.app.command("study")(bench_study)
+
+
+def compilation_cache_dir(environ) -> Optional[Path]:
+    """Where `gamma` keeps compiled XLA programs between runs; None when JAX's own variables decide (a directory
+    in JAX_COMPILATION_CACHE_DIR, or JAX_ENABLE_COMPILATION_CACHE=false to compile afresh every time)."""
+    if "JAX_COMPILATION_CACHE_DIR" in environ or environ.get("JAX_ENABLE_COMPILATION_CACHE", "").lower() in (
+            "0", "false"):
+        return None
+    return Path(environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gamma-coop" / "xla"
+
+
+@app.callback()
+def _keep_compiled_programs(ctx: typer.Context):
+    # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
+    # cache keys on the program, so results are unchanged. Not for benchmarks: they report compile times.
+    # Set in the environment, which JAX reads when first imported: commands that never use JAX do not import it.
+    path = compilation_cache_dir(os.environ)
+    if path is not None and ctx.invoked_subcommand != "bench":
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)

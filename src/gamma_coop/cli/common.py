@@ -1,0 +1,88 @@
+"""What every command module shares: the consoles, one way to fail, the common options, and the loaders that
+turn a command-line argument into a library object or one clear error."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
+err_console = Console(stderr=True, soft_wrap=True)
+
+LAYOUT = typer.Option("cramped_room", help="layout name or .layout path")
+PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | paper (the paper's networks and sizes)")
+SEED = typer.Option(0, help="random seed")
+RESUME = typer.Option(False, help="continue the run in --out from its last checkpoint")
+STEPS = typer.Option(None, min=1, help="env steps per run (default: the preset's)")
+DATA = typer.Option(..., help="trajectory file, or human:train / human:test (the 2019 trials)")
+JSON_OUT = typer.Option(None, "--json", help="also write the records as JSON")
+
+
+def fail(message: str) -> None:
+    err_console.print(f"[bold red]error:[/] {message}")
+    raise typer.Exit(2)
+
+
+def progress_bar() -> Progress:
+    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                    TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, transient=True)
+
+
+def game(layout: str, dynamics: Optional[str] = None, horizon: int = 400):
+    """The Overcooked game of a layout name or file, or a clear error."""
+    from gamma_coop.overcooked import LayoutError, Overcooked
+    try:
+        return Overcooked(layout, dynamics=dynamics, horizon=horizon)
+    except (LayoutError, ValueError) as err:
+        fail(str(err))
+
+
+def check_preset(preset: str) -> None:
+    from gamma_coop.presets import PRESETS
+    if preset not in PRESETS:
+        fail(f"--preset must be one of {', '.join(PRESETS)}, not {preset!r}")
+
+
+def population(spec: str):
+    """(population, member index) of 'DIR' (its best final training member) or 'DIR:MEMBER' (bare or
+    population:...)."""
+    from gamma_coop.sources import PartnerSource, SourceError
+    try:
+        source = PartnerSource.parse(spec, bare="population")
+        if source.kind != "population":
+            raise SourceError(f"{spec}: not a population directory")
+        pop = source.load(default="all").population
+    except SourceError as err:
+        fail(str(err))
+    return pop, (pop.indices(source.which)[0] if source.which in [m.id for m in pop.members] else pop.best_member())
+
+
+def trajectories(spec: str, layout: Optional[str] = None, split: Optional[str] = None):
+    """(trajectories, description) of a data spec (see gamma_coop.data.selection)."""
+    from gamma_coop.data.selection import DataSelectionError, select_trajectories
+    try:
+        return select_trajectories(spec, layout, split)
+    except DataSelectionError as err:
+        fail(str(err))
+
+
+def vae(path: Path):
+    from gamma_coop.artifacts import CheckpointError
+    from gamma_coop.generative.vae import load_vae
+    try:
+        return load_vae(path)
+    except CheckpointError as err:
+        fail(str(err))
+
+
+def write_json(path: Optional[Path], records) -> None:
+    if path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(records, indent=1))
+        console.print(f"wrote {path}")

@@ -1,0 +1,75 @@
+"""`gamma eval`: pair two agents (both seats), or a population's cross-play matrix."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.table import Table
+
+from gamma_coop.cli.common import SEED, console, fail, game, population, progress_bar
+
+app = typer.Typer(help="Evaluate agents: a pair (both seats), or a population's cross-play matrix.")
+
+
+@app.callback(invoke_without_command=True)
+def eval_pair(ctx: typer.Context,
+              a: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
+              b: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
+              episodes: int = typer.Option(50, min=2, help="episodes per seat order"),
+              gif: Optional[Path] = typer.Option(None, help="also write a GIF of one episode (a in seat 0)"),
+              seed: int = SEED):
+    """Pair agent A with agent B in both seat orders: mean +- standard error of the sparse return."""
+    if ctx.invoked_subcommand is not None:
+        return
+    if a is None or b is None:
+        fail("give --a and --b (population dirs or DIR:MEMBER_ID), or a subcommand: gamma eval crossplay DIR")
+    import jax
+
+    from gamma_coop.partners.rollout import Agent, episode_gif, evaluate_pair
+    from gamma_coop.sources import population_partner
+    pop_a, ia = population(a)
+    pop_b, ib = population(b)
+    if pop_a.layout != pop_b.layout or pop_a.dynamics != pop_b.dynamics:
+        fail(f"the agents were trained on different games: {pop_a.layout}/{pop_a.dynamics} vs "
+             f"{pop_b.layout}/{pop_b.dynamics}")
+    env = game(pop_a.layout, pop_a.dynamics, pop_a.horizon)
+    agent_a, agent_b = (Agent(*population_partner(pop)) for pop in (pop_a, pop_b))
+    result = evaluate_pair(env, agent_a, agent_b, episodes, jax.random.PRNGKey(seed), ia, ib)
+    name_a, name_b = f"{pop_a.path}:{pop_a.members[ia].id}", f"{pop_b.path}:{pop_b.members[ib].id}"
+    console.print(f"{name_a} + {name_b} on {env.layout.name}: {result.mean:.1f} +- {result.se:.1f} "
+                  f"(a in seat 0: {result.by_seat[0]:.1f}, seat 1: {result.by_seat[1]:.1f}; "
+                  f"{2 * episodes} episodes)")
+    if gif:
+        ret = episode_gif(env, agent_a, agent_b, ia, ib, gif, jax.random.PRNGKey(seed + 1))
+        console.print(f"wrote {gif}: one episode, return {ret:.0f}")
+
+
+@app.command("crossplay")
+def eval_crossplay(population_dir: Path = typer.Argument(..., metavar="POPULATION", help="population directory"),
+                   episodes: int = typer.Option(8, min=2, help="episodes per ordered pair"),
+                   out: Optional[Path] = typer.Option(None, help="folder for crossplay.png / .json "
+                                                      "(default: the population directory)"),
+                   seed: int = SEED):
+    """Every ordered pair of members: the cross-play matrix as a table, a heat-map PNG and JSON."""
+    import numpy as np
+
+    from gamma_coop.evaluation.crossplay import population_crossplay
+    pop, _ = population(str(population_dir))
+    m = len(pop.members)
+    with progress_bar() as progress:
+        progress.add_task(f"cross-play of {m} members ({m * m * episodes} episodes)", total=None)
+        r = population_crossplay(pop, episodes, seed, out or pop.path)
+    table = Table("seat 0 \\ seat 1", *r["members"], title=f"cross-play, {pop.method} on {pop.layout} "
+                  f"(mean sparse return, {episodes} episodes per pair; * held out)")
+    for label, row in zip(r["members"], r["mean"]):
+        table.add_row(label, *[f"{x:.0f}" for x in row])
+    console.print(table)
+    console.print(f"cross-play gap of the final members (1 - cross-play / self-play): {r['crossplay_gap_final']:.2f}")
+    share = np.array([np.nan if x is None else x for x in r["tomato_share"]])
+    if np.nanmax(np.nan_to_num(share, nan=0.0)) > 0:
+        kinds = ["tomato" if x > 0.5 else "onion" for x in np.nan_to_num(share, nan=0.0)]
+        console.print("soup per member (self-play pottings): "
+                      + ", ".join(f"{label}={k}" for label, k in zip(r["members"], kinds)))
+    console.print(f"wrote {r['png']} and {r['json']}")

@@ -1,0 +1,46 @@
+"""`gamma run`: the paper's whole experiment on one layout, every stage cached and resumable."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from gamma_coop.cli.common import LAYOUT, PRESET, SEED, check_preset, console, err_console, fail, game
+
+
+def register(root: typer.Typer) -> None:
+    root.command("run")(run_cmd)
+
+
+def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
+            methods: str = typer.Option("default", help="comma-separated, 'default' (FCP, FCP+GAMMA, PPO-BC, "
+                                        "GAMMA-HA-DFT) or 'all'"),
+            seeds: Optional[int] = typer.Option(None, min=1, help="Cooperator seeds per method (3 quick, 5 paper)"),
+            seed: int = SEED, out: Path = typer.Option(Path("runs/gamma"), help="output directory"),
+            resume: bool = typer.Option(False, help="continue stages a killed run left unfinished"),
+            cooperator_steps: Optional[int] = typer.Option(None, min=1, help="env steps per Cooperator"),
+            population_steps: Optional[int] = typer.Option(None, min=1, help="env steps per self-play run"),
+            vae_epochs: Optional[int] = typer.Option(None, min=1, help="VAE epochs"),
+            mep_prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling")):
+    """The whole experiment on one layout: populations -> datasets -> VAE -> human fine-tuning -> Cooperators ->
+    evaluation vs the human proxy and held-out agents -> OUT/report/report.html. Finished stages are kept."""
+    from gamma_coop.artifacts import CheckpointError
+    from gamma_coop.evaluation.report import results_markdown
+    from gamma_coop.pipeline import DEFAULT_METHODS, METHODS, PipelineError, RunConfig, run_experiment
+    check_preset(preset)
+    game(layout)
+    chosen = {"default": DEFAULT_METHODS, "all": tuple(METHODS)}.get(methods)
+    chosen = chosen or tuple(m.strip() for m in methods.split(",") if m.strip())
+    try:
+        cfg = RunConfig.for_preset(preset, layout=layout, methods=chosen, seeds=seeds, seed=seed,
+                                   cooperator_steps=cooperator_steps, population_steps=population_steps,
+                                   vae_epochs=vae_epochs, mep_prioritised=mep_prioritised or None)
+        results, report = run_experiment(cfg, out, resume=resume, console=err_console)
+    except (PipelineError, CheckpointError, ValueError, FileNotFoundError) as err:
+        fail(str(err))
+    console.print(results_markdown(results))
+    cached = results["cached_stages"]
+    console.print(f"[bold]done in {results['wall_s']:.0f} s[/] ({len(results['stages'])} stages"
+                  + (f", {len(cached)} kept from before" if cached else "") + f"): {report}")

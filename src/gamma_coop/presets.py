@@ -1,0 +1,120 @@
+"""Every named configuration, in one place. "quick" fits a 2-core laptop in minutes; "paper" is the paper's
+appendix. Library code takes configurations as arguments; the CLI and `gamma run` resolve a preset name here.
+
+Quick self-play: separate 64-64 tanh MLPs (actor, critic) on the 96 featurized values, 32 envs x 128 steps per
+update, lr 2e-3. On cramped_room that reaches a mean sparse return of 200 in ~0.4M env steps, about twice as
+fast in wall time as the same MLP on the flattened 520-value lossless grid (whose first layer is 90% of the
+compute). The featurized encoding cannot see objects on counters (overcooked_ai's quirk): on forced_coordination
+(won by passing items over counters) and counter_circuit (where featurized self-play learned to pick up soups
+and park them on counters, never serving one in 4M steps, while the lossless grid serves 150+ by 1.5M) the
+quick net reads the lossless grid instead.
+Paper: CNN [32, 64, 32] + 64 + GRU 64 (ReLU), 200 envs x 400 steps, 15 epochs, lr 5e-4 (the appendix table);
+population members are feed-forward (the official code's self-play agents use a CNN without a GRU).
+VAE: quick = MLP torso (on the encoding the layout's quick policies read), 128-unit GRU, latent 16, 40 epochs;
+paper = the appendix's CNN [32, 64, 32] + 3 x 256 + GRU 256, latent 16, 500 epochs, lr 5e-4.
+Population sizes and `gamma run`'s sizes (datasets, epochs, evaluation episodes) are at the end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from typing import Optional
+
+from gamma_coop.generative.vae import VAETrainConfig
+from gamma_coop.nets.policy import NetConfig
+from gamma_coop.nets.vae import VAEConfig
+from gamma_coop.rl.ppo import PPOConfig
+
+PRESETS = ("quick", "paper")
+
+QUICK_NET = NetConfig(torso="mlp", obs="featurized", hidden=(64, 64), activation="tanh")
+LOSSLESS_LAYOUTS = ("forced_coordination", "counter_circuit_o_1order")
+PAPER_NET = NetConfig(torso="cnn", obs="lossless", hidden=(64,), channels=(32, 64, 32), gru=64, activation="relu")
+
+
+def check_preset(preset: str) -> None:
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+
+
+def quick_net(layout: str = "cramped_room") -> NetConfig:
+    return dataclasses.replace(QUICK_NET, obs="lossless") if layout in LOSSLESS_LAYOUTS else QUICK_NET
+
+
+def selfplay_config(preset: str = "quick", layout: str = "cramped_room",
+                    total_steps: Optional[int] = None) -> PPOConfig:
+    """Self-play PPO (self-play, FCP and MEP members); total_steps per run replaces the preset's."""
+    check_preset(preset)
+    if preset == "quick":
+        cfg = PPOConfig(num_envs=32, num_steps=128, total_steps=1_500_000, epochs=4, minibatches=4, lr=2e-3,
+                        shaping_horizon=1_000_000, updates_per_call=10, net=quick_net(layout))
+    else:
+        cfg = PPOConfig(num_envs=200, num_steps=400, total_steps=20_000_000, epochs=15, minibatches=4, lr=5e-4,
+                        shaping_horizon=10_000_000, updates_per_call=1, net=dataclasses.replace(PAPER_NET, gru=0))
+    return cfg if total_steps is None else dataclasses.replace(cfg, total_steps=int(total_steps))
+
+
+def comedi_config(preset: str = "quick", layout: str = "cramped_room", total_steps: Optional[int] = None) -> PPOConfig:
+    """CoMeDi's PPO, per convention: the self-play one with twice its budget unless total_steps is given."""
+    cfg = selfplay_config(preset, layout)
+    return dataclasses.replace(cfg, total_steps=int(total_steps if total_steps is not None else 2 * cfg.total_steps))
+
+
+def paper_cooperator_config() -> PPOConfig:
+    """The appendix's Cooperator PPO: recurrent, 200 envs x 400 steps, 15 epochs; shaping for 100M steps."""
+    return PPOConfig(num_envs=200, num_steps=400, total_steps=100_000_000, epochs=15, minibatches=4, lr=5e-4,
+                     shaping_horizon=100_000_000, chunk_len=20, updates_per_call=1, net=PAPER_NET)
+
+
+def cooperator_config(preset: str = "quick", layout: str = "cramped_room") -> PPOConfig:
+    """Cooperator PPO. quick: the quick self-play network and batch, 1M env steps, shaping over the first half
+    (a fixed partner pool is an easier, less shifting target than self-play); paper: the appendix's."""
+    check_preset(preset)
+    if preset == "quick":
+        return dataclasses.replace(selfplay_config("quick", layout), total_steps=1_000_000, shaping_horizon=500_000)
+    return paper_cooperator_config()
+
+
+def vae_config(preset: str = "quick", layout: str = "cramped_room", width: Optional[int] = None,
+               **overrides) -> VAETrainConfig:
+    """The VAE's network and training; `width` narrows the quick network (dense and GRU width, the
+    conditioning half of it), overrides set any other field (None: the preset's)."""
+    check_preset(preset)
+    if preset == "quick":
+        cfg = dict(net=VAEConfig(torso="mlp", obs=quick_net(layout).obs, hidden=(128,), cond=64, gru=128, latent=16),
+                   epochs=40, lr=1e-3)
+    else:
+        cfg = dict(net=VAEConfig(torso="cnn", obs="lossless", hidden=(256, 256, 256), cond=256, gru=256, latent=16),
+                   epochs=500, lr=5e-4)
+    if width is not None:
+        cfg["net"] = dataclasses.replace(cfg["net"], hidden=(width,), cond=width // 2, gru=width)
+    cfg.update({k: v for k, v in overrides.items() if v is not None})
+    return VAETrainConfig(**cfg)
+
+
+# Populations: FCP seeds (the last `heldout` of them are evaluation partners), MEP members, CoMeDi conventions.
+POPULATION_SIZES = {
+    "quick": dict(fcp_seeds=4, heldout=1, mep_members=4, comedi_conventions=3),
+    "paper": dict(fcp_seeds=10, heldout=2, mep_members=8, comedi_conventions=8),
+}
+
+
+def population_sizes(preset: str) -> dict:
+    check_preset(preset)
+    return dict(POPULATION_SIZES[preset])
+
+
+# `gamma run`'s sizes beside the populations' (None: the network presets' own value).
+RUN_SIZES = {
+    "quick": dict(seeds=3, population_steps=1_000_000, dataset_episodes=200, vae_epochs=12, vae_width=64,
+                  finetune_epochs=15, eval_episodes=48, curve_points=6),
+    "paper": dict(seeds=5, population_steps=None, dataset_episodes=2000, vae_epochs=None, vae_width=None,
+                  finetune_epochs=30, eval_episodes=100, curve_points=20),
+}
+
+
+def run_sizes(preset: str) -> dict:
+    """Every size `gamma run` takes from its preset: Cooperator seeds, populations, datasets, epochs, episodes."""
+    check_preset(preset)
+    return {**POPULATION_SIZES[preset], **RUN_SIZES[preset]}

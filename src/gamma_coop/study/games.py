@@ -1,0 +1,258 @@
+"""The live games: each one started when its participant's browser connects (a human-human round first waits in
+the lobby for a partner), played as an asyncio task, recorded step by step, and ended complete, incomplete
+(abandoned, cut off) or skipped (no partner came)."""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import concurrent.futures
+import secrets
+import time
+from dataclasses import dataclass, field
+from typing import Optional
+
+import jax
+import numpy as np
+
+from gamma_coop.study import protocol
+from gamma_coop.study.agents import is_human
+from gamma_coop.study.config import StudyConfig
+from gamma_coop.study.errors import GameRefused
+from gamma_coop.study.game import AgentSeat, Game
+from gamma_coop.study.messages import Outbox
+from gamma_coop.study.participants import participant_steps
+from gamma_coop.study.pool import AgentPool
+from gamma_coop.study.storage import (COMPLETE, INCOMPLETE, RUNNING, SKIPPED, Database, GameRecord, Participant,
+                                      Recorder, state_to_json)
+
+
+@dataclass
+class LiveGame:
+    game: Game
+    participants: list[Optional[int]]            # participant id per seat (None: the agent)
+    partner_kind: str                            # "agent" | "human"
+    countdown_s: float
+    outboxes: dict[int, set] = field(default_factory=lambda: {0: set(), 1: set()})
+    last_connected: float = field(default_factory=time.monotonic)
+    task: Optional[asyncio.Task] = None
+
+    def connected(self) -> bool:
+        return any(self.outboxes[s] for s in self.game.human_seats)
+
+    def broadcast(self, message: dict) -> None:
+        for boxes in self.outboxes.values():
+            for box in boxes:
+                box.put(message)
+
+    def state_message(self) -> dict:
+        game = self.game
+        return {"type": "state", **game.engine.encode(game.state), "score": game.score,
+                "left_s": round((game.horizon - game.t) * game.tick_s, 2)}
+
+    def start_message(self, seat: int) -> dict:
+        game = self.game
+        return {"type": "start", "layout": game.engine.layout_message(), "seat": seat, "horizon": game.horizon,
+                "tick_ms": round(game.tick_s * 1e3), "countdown_s": self.countdown_s if game.t == 0 else 0,
+                "partner": self.partner_kind, "state": self.state_message()}
+
+
+@dataclass
+class _Waiting:
+    participant: Participant
+    step: int
+    joined: asyncio.Future
+
+
+class Games:
+    """The live games (by participant id), the lobby of human-human rounds waiting for a partner (by layout), the
+    recorder that writes them, the agents' worker threads, and the counts the status line reports."""
+
+    def __init__(self, config: StudyConfig, db: Database, pool: AgentPool):
+        self.config, self.db, self.pool = config, db, pool
+        self.recorder: Optional[Recorder] = None
+        self.executor = concurrent.futures.ThreadPoolExecutor(max_workers=4, thread_name_prefix="study-agent")
+        self.live: dict[int, LiveGame] = {}            # by participant id
+        self.lobby: dict[str, _Waiting] = {}           # human-human rounds waiting for a partner, by layout
+        self.tick_intervals_ms: collections.deque = collections.deque(maxlen=20_000)
+        self.counts = collections.Counter()
+
+    def start(self) -> None:
+        self.recorder = Recorder(self.db)
+
+    async def shutdown(self) -> None:
+        """Stop every game (recorded as incomplete), refuse the waiting, write what is queued, stop the threads."""
+        for live in list(self.live.values()):
+            live.game.stop()
+        await asyncio.gather(*[live.task for live in self.live.values() if live.task], return_exceptions=True)
+        for waiting in self.lobby.values():
+            waiting.joined.cancel()
+        if self.recorder:
+            await asyncio.to_thread(self.recorder.close)
+        self.executor.shutdown(wait=True)
+
+    async def attach(self, participant: Participant, outbox: Outbox) -> tuple[LiveGame, int]:
+        """The participant's live game and seat, joined or started (a human-human round waits for a partner)."""
+        live = self.live.get(participant.id)
+        if live is None:
+            step = participant_steps(self.config, participant)[participant.step]
+            if not step.is_game:
+                raise GameRefused(f"the current page is a {step.kind}, not a game")
+            if is_human(self.config.agent(step.condition.agent).source):
+                live = await self._pair(participant, step, outbox)
+            else:
+                live = self._start_game(step, [participant, None], [participant.step])
+        seat = live.participants.index(participant.id)
+        live.outboxes[seat].add(outbox)
+        outbox.put(live.start_message(seat))
+        return live, seat
+
+    async def attach_or_refuse(self, participant: Participant, outbox: Outbox) -> Optional[tuple[LiveGame, int]]:
+        """`attach`, or None after telling the browser why there is no game for it."""
+        try:
+            return await self.attach(participant, outbox)
+        except GameRefused as err:
+            outbox.put({"type": "error", "error": str(err)})
+            outbox.put({"type": "end", "status": "refused", "score": 0.0})
+            return None
+
+    async def _pair(self, participant: Participant, step: protocol.Step, outbox: Outbox) -> LiveGame:
+        layout = step.condition.layout
+        waiting = self.lobby.get(layout)
+        if waiting is not None and waiting.participant.id != participant.id and not waiting.joined.done():
+            del self.lobby[layout]
+            live = self._start_game(step, [waiting.participant, participant], [waiting.step, participant.step])
+            waiting.joined.set_result(live)
+            return live
+        mine = _Waiting(participant, participant.step, asyncio.get_running_loop().create_future())
+        self.lobby[layout] = mine
+        outbox.put({"type": "wait"})
+        try:
+            return await asyncio.wait_for(asyncio.shield(mine.joined), self.config.study.pair_timeout_s)
+        except asyncio.TimeoutError:
+            await self._skip_round(participant, step)
+            raise GameRefused("no partner arrived in time; this round is skipped") from None
+        finally:
+            if self.lobby.get(layout) is mine:
+                del self.lobby[layout]
+
+    async def _skip_round(self, participant: Participant, step: protocol.Step) -> None:
+        """A human-human round without a partner: recorded as skipped, and its survey skipped too."""
+        row = self._game_record(step, participant.step, [participant, None], self.pool.engine(step.condition, False),
+                                agent_seat=None)
+        self.recorder.add_game(row)
+        jump = 2 if self.config.rounds.survey else 1
+        done = self.recorder.finish_game(row.id, SKIPPED, 0.0, advance=[(participant.id, participant.step,
+                                                                          participant.step + jump)])
+        await asyncio.wrap_future(done)
+        self.counts["skipped"] += 1
+
+    def _game_record(self, step, step_index, seats, engine, agent_seat) -> GameRecord:
+        agent = step.condition.agent
+        return GameRecord(id=secrets.token_hex(8), participant0_id=seats[0].id if seats[0] else None,
+                          participant1_id=seats[1].id if seats[1] else None,
+                          kind="practice" if step.kind == "practice" else "game", round=step.round, step=step_index,
+                          layout=engine.env.layout.name, dynamics=engine.env.dynamics, horizon=engine.env.horizon,
+                          tick_ms=self.config.study.tick_ms, agent=None if agent_seat is None else agent,
+                          agent_source=None if agent_seat is None else self.config.agent(agent).source,
+                          agent_seat=agent_seat, start_state=state_to_json(engine.env.initial_state()),
+                          status=RUNNING)
+
+    def _start_game(self, step: protocol.Step, seats: list, steps: list[int]) -> LiveGame:
+        """A new game. `seats`: the human participants (None: the agent, whose seat is chosen here); `steps`: the
+        protocol step each human plays it for."""
+        c = self.config
+        practice = step.kind == "practice"
+        engine = self.pool.engine(step.condition, practice)
+        human = seats[0]
+        agent_seat = None
+        if None in seats:
+            number = human.id - 1
+            human_seat = c.study.human_seat if c.study.human_seat != "alternate" else (number + (step.round or 0)) % 2
+            agent_seat = 1 - human_seat
+            seats = [human, None] if human_seat == 0 else [None, human]
+        row = self._game_record(step, steps[0], seats, engine, agent_seat)
+        agent_seats: list[Optional[AgentSeat]] = [None, None]
+        if agent_seat is not None:
+            agent = self.pool.agents[step.condition.agent]
+            rng = np.random.default_rng([c.study.seed, human.id, steps[0], self.counts["games"]])
+            identity = int(rng.integers(len(agent.identities)))
+            row.agent_identity = agent.identities[identity]
+            agent_seats[agent_seat] = AgentSeat(self.pool.compiled_agent(step.condition, practice), identity,
+                                                agent_seat, jax.random.PRNGKey(int(rng.integers(2 ** 31))),
+                                                self.executor)
+        self.counts["games"] += 1
+        self.recorder.add_game(row)
+        game = Game(row.id, engine, agent_seats, engine.env.initial_state(), c.study.tick_ms / 1e3,
+                    on_step=self._record_step)
+        participants = [p.id if p else None for p in seats]
+        live = LiveGame(game, participants, "agent" if agent_seat is not None else "human", c.study.countdown_s)
+        humans = [(pid, s) for pid, s in zip([p for p in participants if p is not None], steps)]
+        for pid, _ in humans:
+            self.live[pid] = live
+        live.task = asyncio.get_running_loop().create_task(self._play(live, humans))
+        return live
+
+    def _record_step(self, game: Game, actions: tuple[int, int], reward: float) -> None:
+        at_ms = (game.tick_times[-1] - game.tick_times[0]) * 1e3
+        self.recorder.add_step(game.id, game.t - 1, actions, reward, at_ms)
+        if len(game.tick_times) > 1:
+            self.tick_intervals_ms.append((game.tick_times[-1] - game.tick_times[-2]) * 1e3)
+
+    async def _play(self, live: LiveGame, humans: list[tuple[int, int]]) -> None:
+        game, abandon_after = live.game, self.config.study.abandon_after_s
+        status = INCOMPLETE
+        try:
+            await self._wait_countdown(live)
+            await game.run(after_tick=lambda g: self._after_tick(live, abandon_after))
+            status = COMPLETE if game.done else INCOMPLETE
+        finally:
+            advance = [(pid, step, step + 1) for pid, step in humans] if status == COMPLETE else []
+            done = self.recorder.finish_game(game.id, status, game.score, game.agent_late_steps,
+                                             game.rejected_messages, advance)
+            try:
+                await asyncio.wrap_future(done)
+            finally:
+                for pid, _ in humans:
+                    if self.live.get(pid) is live:
+                        del self.live[pid]
+                self.counts[status] += 1
+                self.counts["agent_late_steps"] += game.agent_late_steps
+                live.broadcast({"type": "end", "status": status, "score": game.score})
+
+    async def _wait_countdown(self, live: LiveGame) -> None:
+        end = time.monotonic() + live.countdown_s
+        while time.monotonic() < end and not live.game.stopped:
+            await asyncio.sleep(min(0.05, max(0.0, end - time.monotonic())))
+            self._check_abandoned(live, self.config.study.abandon_after_s)
+
+    def _after_tick(self, live: LiveGame, abandon_after: float) -> None:
+        live.broadcast(live.state_message())
+        self._check_abandoned(live, abandon_after)
+
+    @staticmethod
+    def _check_abandoned(live: LiveGame, abandon_after: float) -> None:
+        now = time.monotonic()
+        if live.connected():
+            live.last_connected = now
+        elif now - live.last_connected > abandon_after:
+            live.game.stop()
+
+    def reject(self, live: Optional[LiveGame], outbox: Outbox, reason: str) -> None:
+        """A message refused: counted (in its game too) and the browser told why."""
+        self.counts["rejected_messages"] += 1
+        if live is not None:
+            live.game.rejected_messages += 1
+        outbox.put({"type": "error", "error": reason})
+
+    def status_line(self) -> str:
+        intervals = np.asarray(self.tick_intervals_ms)
+        ticks = (f"tick p50 {np.percentile(intervals, 50):.1f} ms, p99 {np.percentile(intervals, 99):.1f} ms"
+                 if len(intervals) else "no ticks yet")
+        c = self.counts
+        recorder = self.recorder
+        writes = (f"; steps written {recorder.steps_written}" + (f", DATABASE WRITE ERRORS {recorder.write_errors}"
+                                                                 if recorder.write_errors else "")) if recorder else ""
+        return (f"live games {len({id(g) for g in self.live.values()})}, waiting {len(self.lobby)}; "
+                f"complete {c[COMPLETE]}, incomplete {c[INCOMPLETE]}, skipped {c['skipped']}; {ticks}; "
+                f"agent late steps {c['agent_late_steps']}; rejected messages {c['rejected_messages']}{writes}")

@@ -1,0 +1,51 @@
+"""One driver for resumable training, shared by PPO runs, the VAE and BC: a run lives in a folder, is
+identified by the fingerprint of its configuration, refuses to overwrite a run it did not write, resumes one
+it did (bit-identically: the whole state is checkpointed), and keeps its per-step metrics in metrics.csv.
+
+    run = ResumableRun(folder, config, resume=resume, what="VAE run", counter="epoch")
+    state, history, start = run.restore(state)      # fresh: (state, [], 0)
+    for step in range(start, steps):
+        ...; history.append(row)
+        run.save(state, history, step + 1)           # checkpoint.npz, then metrics.csv
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable, Optional
+
+from gamma_coop.artifacts import CheckpointError, atomic_write_csv, fingerprint, load_checkpoint, save_checkpoint
+
+CHECKPOINT = "checkpoint.npz"
+METRICS = "metrics.csv"
+
+
+class ResumableRun:
+    def __init__(self, folder: Path, config: dict, *, resume: bool, what: str, counter: str,
+                 csv_rows: Optional[Callable[[list], list[dict]]] = None):
+        """counter names what the run counts in its checkpoint ("call", "epoch"); csv_rows turns the history
+        into CSV rows (default: the history itself, one row per step)."""
+        self.folder, self.resume, self.what, self.counter = Path(folder), resume, what, counter
+        self.fingerprint = fingerprint(config)
+        self.csv_rows = csv_rows or (lambda history: history)
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.folder / CHECKPOINT
+
+    def restore(self, state):
+        """(state, history, steps done): the checkpoint's when this folder holds this run and --resume was
+        given, else the fresh `state`. A checkpoint without --resume, or of another configuration, is refused."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        if not self.checkpoint.exists():
+            return state, [], 0
+        if not self.resume:
+            raise CheckpointError(f"{self.folder} holds an unfinished {self.what} ({CHECKPOINT}); pass --resume "
+                                  f"to continue it or choose another output directory")
+        state, meta = load_checkpoint(self.checkpoint, state, {"fingerprint": self.fingerprint})
+        return state, meta["history"], meta[self.counter]
+
+    def save(self, state, history: list, done: int) -> None:
+        save_checkpoint(self.checkpoint, state, {"fingerprint": self.fingerprint, self.counter: done,
+                                                 "history": history})
+        atomic_write_csv(self.folder / METRICS, self.csv_rows(history))
