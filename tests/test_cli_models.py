@@ -2,29 +2,16 @@
 
 import json
 
-import jax
-import jax.numpy as jnp
 from typer.testing import CliRunner
 
+from factories import tiny_population
 from gamma_coop.cli import app
-from gamma_coop.nets.policy import NetConfig, PolicyNet
-from gamma_coop.partners.population import Member, save_population
 
 runner = CliRunner()
 
 
-def _tiny_population(path):
-    net = NetConfig(obs="featurized", hidden=(8,))
-    params = jax.tree.map(lambda *x: jnp.stack(x), *[
-        PolicyNet(net).init(jax.random.PRNGKey(i), jnp.zeros((1, 1)), jnp.zeros((1, 96)), jnp.ones(1, bool))
-        for i in range(3)])
-    members = [Member("a", 0, "final", 0, 0.0), Member("b", 1, "final", 0, 0.0), Member("c", 2, "final", 0, 0.0, True)]
-    return save_population(path, method="test", layout="cramped_room", dynamics="old", horizon=400, net=net,
-                           members=members, params=params, config={})
-
-
 def test_collect_bc_vae_finetune_eval(tmp_path):
-    pop = _tiny_population(tmp_path / "pop")
+    pop = tiny_population(tmp_path / "pop")
     data = tmp_path / "data.npz"
     r = runner.invoke(app, ["data", "collect", "--population", str(pop), "--episodes", "8", "--heldout-episodes", "2",
                             "--out", str(data)])

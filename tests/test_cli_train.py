@@ -1,5 +1,7 @@
 """The training and evaluation commands: wrong arguments get one clear message."""
 
+import os
+
 from typer.testing import CliRunner
 
 from gamma_coop.cli import app, compilation_cache_dir
@@ -31,3 +33,21 @@ def test_compiled_programs_are_kept_where_the_user_says(tmp_path):
     assert compilation_cache_dir({}).parts[-3:] == (".cache", "gamma-coop", "xla")
     assert compilation_cache_dir({"JAX_COMPILATION_CACHE_DIR": str(tmp_path)}) is None  # JAX reads it itself
     assert compilation_cache_dir({"JAX_ENABLE_COMPILATION_CACHE": "false"}) is None
+
+
+def test_python_m_lists_every_command_of_every_group():
+    import subprocess
+    import sys
+
+    import typer.main
+    group = typer.main.get_command(app)
+    top = subprocess.run([sys.executable, "-m", "gamma_coop.cli", "--help"], capture_output=True, text=True,
+                         timeout=120, env={**os.environ, "COLUMNS": "200"})
+    assert top.returncode == 0, top.stderr
+    assert set(group.commands) >= {"run", "play", "layouts", "render", "demo", "data", "train", "eval", "vae", "bench",
+                                   "study"}
+    for name, command in group.commands.items():
+        assert f" {name} " in top.stdout, name
+        for sub in getattr(command, "commands", {}):  # a group: its help lists each of its commands
+            r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "200"})
+            assert f" {sub} " in r.output, (name, sub)

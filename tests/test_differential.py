@@ -4,10 +4,9 @@ import jax
 import numpy as np
 import pytest
 
+import oracle  # overcooked-ai is a test dependency: a missing oracle fails, it does not skip
 from gamma_coop.overcooked import Overcooked, layout_names
 from gamma_coop.overcooked.layouts import PAPER_LAYOUTS, load_layout
-
-oracle = pytest.importorskip("oracle")
 
 TWO_PLAYER = [n for n in layout_names() if load_layout(n).num_players == 2]
 STEPS = 6_000         # on the paper's layouts, both dynamics

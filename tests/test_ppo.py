@@ -13,7 +13,7 @@ from gamma_coop.partners import constant_partner, mix_partners, policy_partner, 
 from gamma_coop.partners.rollout import Agent, evaluate_pair, play
 from gamma_coop.populations.selfplay import population_entropy_bonus, prioritised_probs
 from gamma_coop.rl.loop import init_runs
-from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, PPOConfig, Scenario, gae, make_trainer
+from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, PPOConfig, Scenario, explained_variance, gae, make_trainer
 
 TINY = PPOConfig(num_envs=4, num_steps=16, horizon=16, total_steps=64 * 2, epochs=1, minibatches=2,
                  updates_per_call=2, net=NetConfig(obs="featurized", hidden=(16,)))
@@ -72,6 +72,19 @@ def test_training_updates_params_and_is_deterministic(net):
     assert int(runs[0].env_steps) == cfg.updates_per_call * cfg.steps_per_update
     # one episode of 16 steps per env and update
     np.testing.assert_array_equal(np.asarray(metrics["episodes"])[:, 0], cfg.num_envs)
+    clip = np.asarray(metrics["clip_fraction"])
+    assert np.all((clip >= 0) & (clip <= 1)) and np.all(np.asarray(metrics["explained_variance"]) <= 1)
+
+
+def test_explained_variance_against_numpy():
+    rng = np.random.default_rng(0)
+    targets = rng.normal(size=(6, 3, 2))
+    mask = (rng.random((6, 3, 2)) < 0.7).astype(np.float32)
+    values = targets + 0.5 * rng.normal(size=targets.shape)
+    t, v = targets[mask > 0], values[mask > 0]
+    assert float(explained_variance(values, targets, mask)) == pytest.approx(1 - np.var(t - v) / np.var(t), rel=1e-5)
+    assert float(explained_variance(targets, targets, mask)) == pytest.approx(1.0)
+    assert float(explained_variance(np.full_like(targets, t.mean()), targets, mask)) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_shaping_weight_anneals_to_zero():

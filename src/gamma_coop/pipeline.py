@@ -26,7 +26,8 @@ import numpy as np
 from rich.console import Console
 
 from gamma_coop.artifacts import atomic_write_bytes, fingerprint
-from gamma_coop.presets import comedi_config, cooperator_config, run_sizes, selfplay_config, vae_config
+from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, run_sizes, selfplay_config,
+                                vae_config)
 from gamma_coop.sources import PartnerSource, population_partner
 
 
@@ -245,7 +246,7 @@ def _population_stage(stages: Stages, cfg: RunConfig, out: Path, method: str) ->
         runs, heldout = (cfg.fcp_seeds, cfg.heldout) if method == "fcp" else (cfg.mep_members, 0)
         job = PopulationJob(method, cfg.layout, selfplay_config(cfg.preset, cfg.layout, cfg.population_steps),
                             cfg.seed, runs, heldout, ("init", "mid", "final") if method == "fcp" else ("final",),
-                            entropy_alpha=0.01 if method == "mep" else 0.0)
+                            entropy_alpha=MEP_ENTROPY_ALPHA if method == "mep" else 0.0)
         build = lambda path, resume: train_population(job, path, resume=resume, console=stages.console)
     return stages.run(f"population-{method}", out / "populations" / method, job.to_dict(), build)
 

@@ -93,6 +93,8 @@ def vae_config(preset: str = "quick", layout: str = "cramped_room", width: Optio
     return VAETrainConfig(**cfg)
 
 
+MEP_ENTROPY_ALPHA = 0.01  # MEP's population-entropy bonus weight (the paper's)
+
 # Populations: FCP seeds (the last `heldout` of them are evaluation partners), MEP members, CoMeDi conventions.
 POPULATION_SIZES = {
     "quick": dict(fcp_seeds=4, heldout=1, mep_members=4, comedi_conventions=3),

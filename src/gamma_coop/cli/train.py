@@ -79,12 +79,15 @@ def train_fcp(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
 
 @app.command("mep")
 def train_mep(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
-              out: Path = typer.Option(Path("runs/mep"), help="output directory"), resume: bool = RESUME,
               members: Optional[int] = typer.Option(None, min=2, help="members (default: 4 quick, 8 paper)"),
-              alpha: float = typer.Option(0.01, min=0.0, help="population-entropy bonus weight"),
-              steps: Optional[int] = STEPS):
+              alpha: Optional[float] = typer.Option(None, min=0.0, help="population-entropy bonus weight "
+                                                    "(default: the paper's 0.01)"),
+              steps: Optional[int] = STEPS, out: Path = typer.Option(Path("runs/mep"), help="output directory"),
+              resume: bool = RESUME):
     """MEP stage 1: members trained together with the population-entropy bonus."""
-    _population("mep", layout, preset, seed, out, resume, members or _size(preset, "mep_members"), 0, steps, alpha)
+    from gamma_coop.presets import MEP_ENTROPY_ALPHA
+    _population("mep", layout, preset, seed, out, resume, members or _size(preset, "mep_members"), 0, steps,
+                MEP_ENTROPY_ALPHA if alpha is None else alpha)
 
 
 @app.command("comedi")

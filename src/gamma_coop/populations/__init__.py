@@ -1,5 +1,2 @@
-"""Simulated partner populations: self-play / FCP, MEP, CoMeDi, and their on-disk artifacts."""
-
-from gamma_coop.partners.population import Member, Population, load_population, save_population
-
-__all__ = ["Member", "Population", "load_population", "save_population"]
+"""Simulated partner populations: self-play / FCP, MEP (`selfplay`), CoMeDi (`comedi`) and their datasets
+(`dataset`). Their artifact, a directory of members, is `gamma_coop.partners.population`."""

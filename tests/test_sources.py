@@ -1,0 +1,85 @@
+"""Partner sources: one grammar (parse and print back), and loading each kind as a Partner with the right
+identities; the errors name the source."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from factories import tiny_population
+from gamma_coop.overcooked import INTERACT
+from gamma_coop.sources import PartnerSource, SourceError
+
+
+@pytest.mark.parametrize("spec, parsed", [
+    ("population:runs/fcp", PartnerSource("population", "runs/fcp")),
+    ("population:runs/fcp:s0-final", PartnerSource("population", "runs/fcp", "s0-final")),
+    ("population:runs/fcp:heldout", PartnerSource("population", "runs/fcp", "heldout")),
+    ("vae:runs/v", PartnerSource("vae", "runs/v", "prior")),
+    ("vae:runs/v:human", PartnerSource("vae", "runs/v", "human")),
+    ("scripted:random", PartnerSource("scripted", "", "random")),
+    ("scripted:STAY", PartnerSource("scripted", "", "STAY")),
+    ("human", PartnerSource("human")),
+])
+def test_specs_parse_and_print_back(spec, parsed):
+    assert PartnerSource.parse(spec) == parsed
+    assert PartnerSource.parse(str(parsed)) == parsed
+    assert str(parsed) == (spec if spec != "vae:runs/v" else "vae:runs/v:prior")
+
+
+@pytest.mark.parametrize("bad, message", [
+    ("runs/fcp", "unknown kind 'runs/fcp'"), ("bc:", "unknown kind 'bc'"), ("zoo:x", "unknown kind 'zoo'"),
+    ("population:", "expected population:DIR"), ("vae:", "expected vae:DIR"), ("human:x", "expected human"),
+    ("population:runs/a:../b", "bad member id"), ("population::s0", "no directory"),
+])
+def test_bad_specs_are_one_error_naming_them(bad, message):
+    with pytest.raises(SourceError, match="partner source") as err:
+        PartnerSource.parse(bad)
+    assert message in str(err.value)
+
+
+def test_a_bare_directory_is_a_population_where_the_caller_says_so():
+    assert PartnerSource.parse("runs/fcp:s1-mid", bare="population") == PartnerSource("population", "runs/fcp",
+                                                                                        "s1-mid")
+
+
+@pytest.fixture
+def population_dir(tmp_path):
+    return tiny_population(tmp_path / "pop", "fcp", returns=(1.0, 5.0, 9.0))
+
+
+@pytest.mark.parametrize("which, default, identities", [
+    ("", "train", ("a", "b")), ("", "all", ("a", "b", "c")), ("heldout", "train", ("c",)), ("b", "train", ("b",)),
+])
+def test_a_population_source_loads_the_members_it_names(population_dir, which, default, identities):
+    loaded = PartnerSource("population", str(population_dir), which).load(default=default)
+    assert loaded.identities == identities
+    assert loaded.partner.num_identities == len(identities)
+    assert jax.tree.leaves(loaded.params)[0].shape[0] == len(identities)
+    assert (loaded.layout, loaded.dynamics, loaded.horizon) == ("cramped_room", "old", 400)
+    first = loaded.population.members[loaded.population.indices(identities[0])[0]]
+    kernel = lambda params: np.asarray(jax.tree.leaves(params)[0])
+    np.testing.assert_array_equal(kernel(loaded.params)[0],
+                                  kernel(loaded.population.params)[["a", "b", "c"].index(first.id)])
+    assert loaded.population.best_member() == 1  # the best final member not held out
+
+
+def test_load_errors_name_the_source(population_dir, tmp_path):
+    with pytest.raises(SourceError, match=r"partner source population:.*pop:nope: .*no member 'nope'"):
+        PartnerSource("population", str(population_dir), "nope").load()
+    with pytest.raises(SourceError, match="not a population"):
+        PartnerSource("population", str(tmp_path / "missing")).load()
+    with pytest.raises(SourceError, match="scripted agents are random or one of"):
+        PartnerSource("scripted", "", "dance").load()
+    with pytest.raises(SourceError, match="not loaded"):
+        PartnerSource("human").load()
+    with pytest.raises(SourceError, match="partners of cramped_room, not of coordination_ring"):
+        PartnerSource("population", str(population_dir)).load().check_layout("coordination_ring")
+
+
+def test_a_scripted_source_plays_its_action():
+    loaded = PartnerSource.parse("scripted:interact").load()
+    params = loaded.partner.select(loaded.params, 0)
+    state = loaded.partner.init(params, jax.random.PRNGKey(0))
+    action, _ = loaded.partner.act(params, state, jnp.zeros(96), jax.random.PRNGKey(1))
+    assert int(action) == INTERACT and loaded.layout is None
