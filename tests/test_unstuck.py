@@ -1,0 +1,51 @@
+"""Carroll et al.'s unstuck rule for BC agents: when the player's position *and* orientation have not changed
+over the last k steps, every action it took in them is ruled out. Checked with a policy of fixed preferences
+(N > S > E > W > STAY > INTERACT, played greedily) on mixed histories, in both observation encodings."""
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from gamma_coop.nets.policy import NetConfig, PolicyNet
+from gamma_coop.overcooked import Overcooked
+from gamma_coop.partners import policy_partner
+
+N, S, E, W, STAY, INTERACT = range(6)
+PREFERENCES = jnp.array([6.0, 5.0, 4.0, 3.0, 2.0, 1.0])
+
+
+def _fixed_policy(net: NetConfig, obs):
+    params = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, 1)), obs[None], jnp.ones(1, bool))
+
+    def fixed(path, x):  # the actor head (top-level Dense_0): logits = PREFERENCES whatever the observation
+        name = jax.tree_util.keystr(path)
+        if not name.startswith("['params']['Dense_0']"):
+            return x
+        return PREFERENCES if name.endswith("['bias']") else jnp.zeros_like(x)
+    return jax.tree_util.tree_map_with_path(fixed, params)
+
+
+def _obs(encoding: str, x: int, y: int, facing: int):
+    """An observation of a player at (x, y) facing `facing`, in the game's own encoding."""
+    env = Overcooked("cramped_room")
+    state = env.reset(jax.random.PRNGKey(0))
+    state = state.replace(pos=state.pos.at[0].set(jnp.array([x, y])), dir=state.dir.at[0].set(facing))
+    return (env.lossless_obs if encoding == "lossless" else env.featurized_obs)(state)[0]
+
+
+# (x, y, facing) seen at each step, and the action the rule leaves the greedy policy
+STUCK = [((1, 2, N), N)] * 3 + [((1, 2, N), S), ((1, 2, N), E), ((1, 2, N), W), ((1, 2, N), N)]
+TURNING = [((1, 2, N), N), ((1, 2, S), N), ((1, 2, N), N), ((1, 2, N), N), ((1, 2, E), N)]
+MOVING = [((1, 1, N), N), ((1, 2, N), N), ((1, 2, N), N), ((1, 2, N), N), ((1, 2, N), S)]
+
+
+@pytest.mark.parametrize("encoding", ["featurized", "lossless"])
+@pytest.mark.parametrize("history", [STUCK, TURNING, MOVING], ids=["stuck", "turning", "moving"])
+def test_unstuck_rules_out_every_action_of_an_unmoved_window(encoding, history):
+    net = NetConfig(obs=encoding, hidden=(4,), activation="relu")
+    params = _fixed_policy(net, _obs(encoding, 1, 2, N))
+    partner = policy_partner(net, 1, greedy=True, unstuck_steps=3)
+    state = partner.init(params, jax.random.PRNGKey(0))
+    for t, ((x, y, facing), want) in enumerate(history):
+        action, state = partner.act(params, state, _obs(encoding, x, y, facing), jax.random.PRNGKey(t))
+        assert int(action) == want, f"step {t}"
