@@ -393,28 +393,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
 
     def loss_fn(params, batch, value_stats):
         logits, values = unroll(params, batch["hidden0"], batch["obs"], batch["first"])
-        value = jnp.take_along_axis(values, batch["head"][None, :, None], -1)[..., 0]
-        log_probs = jax.nn.log_softmax(logits)
-        log_prob = jnp.take_along_axis(log_probs, batch["action"][..., None], -1)[..., 0]
-        entropy = -jnp.sum(jnp.exp(log_probs) * log_probs, -1)
-        ratio = jnp.exp(log_prob - batch["log_prob"])
-        adv = batch["advantage"]
-        pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
-        target = _normalise(cfg, value_stats, batch["target"])
-        old_value = _normalise(cfg, value_stats, batch["value"])
-        if cfg.value_loss == "clipped":
-            clipped = old_value + jnp.clip(value - old_value, -cfg.clip_eps, cfg.clip_eps)
-            vl = 0.5 * jnp.maximum(jnp.square(value - target), jnp.square(clipped - target))
-        else:
-            vl = optax.huber_loss(value, target, delta=cfg.huber_delta)
-        w = batch["weight"]
-        denom = jnp.maximum(jnp.sum(batch["mask"]), 1.0)
-        mean = lambda x: jnp.sum(w * x) / denom
-        loss = mean(pg) + cfg.vf_coef * mean(vl) - cfg.ent_coef * mean(entropy)
-        masked = lambda x: jnp.sum(batch["mask"] * x) / denom
-        return loss, dict(policy_loss=mean(pg), value_loss=mean(vl), entropy=mean(entropy),
-                          approx_kl=masked((ratio - 1) - jnp.log(ratio)),
-                          clip_fraction=masked((jnp.abs(ratio - 1) > cfg.clip_eps).astype(jnp.float32)))
+        return ppo_loss(cfg, logits, values, batch, value_stats)
 
     def update(carry, _):
         runner, partner_params, bonus_params = carry
@@ -499,6 +478,36 @@ def gae(values, rewards, dones, last_value, gamma: float, lam: float):
         return (adv, value), adv
     _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (values, rewards, dones), reverse=True)
     return adv, adv + values
+
+
+def ppo_loss(cfg: PPOConfig, logits, values, batch: dict, value_stats):
+    """The PPO objective of one minibatch from the network's outputs (logits [L, N, A], every critic head's
+    values [L, N, K]): the clipped surrogate, the clipped or Huber value loss (on normalised targets under
+    value_norm), minus the entropy bonus; each term a `weight`-weighted sum over the trained samples (`mask`)
+    divided by their number. batch: action, log_prob, value, advantage, target, mask, weight [L, N]; head [N],
+    the critic head of each sequence. Returns (loss, metrics)."""
+    value = jnp.take_along_axis(values, batch["head"][None, :, None], -1)[..., 0]
+    log_probs = jax.nn.log_softmax(logits)
+    log_prob = jnp.take_along_axis(log_probs, batch["action"][..., None], -1)[..., 0]
+    entropy = -jnp.sum(jnp.exp(log_probs) * log_probs, -1)
+    ratio = jnp.exp(log_prob - batch["log_prob"])
+    adv = batch["advantage"]
+    pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
+    target = _normalise(cfg, value_stats, batch["target"])
+    old_value = _normalise(cfg, value_stats, batch["value"])
+    if cfg.value_loss == "clipped":
+        clipped = old_value + jnp.clip(value - old_value, -cfg.clip_eps, cfg.clip_eps)
+        vl = 0.5 * jnp.maximum(jnp.square(value - target), jnp.square(clipped - target))
+    else:
+        vl = optax.huber_loss(value, target, delta=cfg.huber_delta)
+    w = batch["weight"]
+    denom = jnp.maximum(jnp.sum(batch["mask"]), 1.0)
+    mean = lambda x: jnp.sum(w * x) / denom
+    loss = mean(pg) + cfg.vf_coef * mean(vl) - cfg.ent_coef * mean(entropy)
+    masked = lambda x: jnp.sum(batch["mask"] * x) / denom
+    return loss, dict(policy_loss=mean(pg), value_loss=mean(vl), entropy=mean(entropy),
+                      approx_kl=masked((ratio - 1) - jnp.log(ratio)),
+                      clip_fraction=masked((jnp.abs(ratio - 1) > cfg.clip_eps).astype(jnp.float32)))
 
 
 def explained_variance(values, targets, mask):
