@@ -167,6 +167,8 @@ class Transition:
     log_prob: jax.Array
     value: jax.Array            # the env kind's critic head
     reward: jax.Array           # what the learner is trained on: sign x (sparse + w x shaped) + bonus
+    sparse: jax.Array           # [E] what the game paid the team this step
+    shaped: jax.Array           # its shaped reward for each slot's player, unweighted
     done: jax.Array             # [E] the step ended its episode
     trains: jax.Array           # the learner played this slot and learns from it
     episode_return: jax.Array   # [E] sparse return of the episode that ended here (else 0)
@@ -193,6 +195,7 @@ class Trainer:
     net: PolicyNet
     init: Callable
     train: Callable
+    rollout: Callable  # rollout(runner, partner_params, bonus_params) -> (runner, Transition [T, ...]), as train sees it
 
 
 def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(),
@@ -366,7 +369,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         transition = Transition(
             obs=obs, first=runner.first, hidden=runner.hidden, action=learner_action,
             log_prob=jnp.take_along_axis(log_probs, learner_action[..., None], -1)[..., 0],
-            value=value, reward=reward, done=done, trains=trains,
+            value=value, reward=reward, sparse=team_sparse, shaped=shaped, done=done, trains=trains,
             episode_return=jnp.where(done, ep_return, 0.0), episode_shaped=jnp.where(done, ep_shaped, 0.0),
             episode_partner=jnp.where(runner.self_play, -1, runner.partner_id))
         runner = new_episodes(k_ep, runner.replace(partner_state=partner_state), partner_params, done)
@@ -395,10 +398,14 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         logits, values = unroll(params, batch["hidden0"], batch["obs"], batch["first"])
         return ppo_loss(cfg, logits, values, batch, value_stats)
 
+    def rollout(runner, partner_params=None, bonus_params=None):
+        """T steps of every env: (runner, Transition [T, E, ...])."""
+        (runner, _, _), traj = jax.lax.scan(env_step, (runner, partner_params, bonus_params), None, T)
+        return runner, traj
+
     def update(carry, _):
         runner, partner_params, bonus_params = carry
-        (runner, partner_params, bonus_params), traj = jax.lax.scan(
-            env_step, (runner, partner_params, bonus_params), None, T)
+        runner, traj = rollout(runner, partner_params, bonus_params)
         obs_now = learner_obs(observe(env, cfg.net.obs, runner.env_state), runner.seat,
                               reset_context(runner.context, runner.first))
         _, _, last_value = policy_step(runner.params, runner.hidden, obs_now, runner.first)
@@ -458,7 +465,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
                                                cfg.updates_per_call)
         return runner, metrics
 
-    return Trainer(cfg, env, scenario, net, init, train)
+    return Trainer(cfg, env, scenario, net, init, train, rollout)
 
 
 def _expand(mask, x):
