@@ -112,8 +112,13 @@ def _choose_best(env, trainer, partner, earlier, job: ComediJob, k: int):
             key = jax.random.fold_in(jax.random.PRNGKey(job.seed + 31337), call)
             r0, _, _ = play(env, me, them, ids, key)
             r1, _, _ = play(env, them, me, ids[:, ::-1], jax.random.fold_in(key, 1))
-            xp = (r0 + r1).reshape(k, EVAL_EPISODES).mean(-1)
-            probs = jax.nn.one_hot(int(np.argmax(xp)), k)[None]
+            probs = jax.nn.one_hot(best_partner(r0, r1, k), k)[None]
             runner = runner.replace(partner_probs=probs)
         return runner, earlier, None
     return before_call
+
+
+def best_partner(as_seat0: np.ndarray, as_seat1: np.ndarray, k: int) -> int:
+    """pi_best: the earlier convention the current policy scores highest with over both seats. The returns are
+    grouped by convention, the same number of episodes each: [k * episodes] with the policy in seat 0, in seat 1."""
+    return int(np.argmax((np.asarray(as_seat0) + np.asarray(as_seat1)).reshape(k, -1).mean(-1)))

@@ -100,21 +100,29 @@ def snapshot_returns(env: Overcooked, trainer, result: RunResult, key) -> tuple[
     return np.stack(returns), params
 
 
+def checkpoint_choices(returns: np.ndarray, heldout: int, kinds: tuple[str, ...]) -> list[tuple[int, int, str]]:
+    """FCP's members from the self-play returns [snapshots, runs] of every snapshot: (snapshot, run, kind) with,
+    per run, the first snapshot whose return is closest to 0 (init), to half the run's best (mid) and to its best
+    (final); the last `heldout` runs keep their final only."""
+    runs = returns.shape[1]
+    choices = []
+    for run in range(runs):
+        r = returns[:, run]
+        for kind in ("final",) if run >= runs - heldout else kinds:
+            goal = {"init": 0.0, "mid": 0.5 * r.max(), "final": r.max()}[kind]
+            choices.append((int(np.argmin(np.abs(r - goal))), run, kind))
+    return choices
+
+
 def select_checkpoints(env: Overcooked, trainer, result: RunResult, job: PopulationJob):
     returns, snaps = snapshot_returns(env, trainer, result, jax.random.PRNGKey(job.seed + 7919))
     calls = [int(p.stem) for p in result.snapshots]
     steps_per_call = trainer.cfg.steps_per_update * trainer.cfg.updates_per_call
     members, chosen = [], []
-    for run in range(job.runs):
+    for s, run, kind in checkpoint_choices(returns, job.heldout, job.checkpoints):
         heldout = run >= job.runs - job.heldout
-        r = returns[:, run]
-        best = r.max()
-        kinds = ("final",) if heldout else job.checkpoints
-        for kind in kinds:
-            goal = {"init": 0.0, "mid": 0.5 * best, "final": best}[kind]
-            s = int(np.argmin(np.abs(r - goal)))  # first snapshot closest to the goal
-            members.append(Member(f"s{run}-{kind}", run, kind, calls[s] * steps_per_call, float(r[s]), heldout))
-            chosen.append((s, run))
+        members.append(Member(f"s{run}-{kind}", run, kind, calls[s] * steps_per_call, float(returns[s, run]), heldout))
+        chosen.append((s, run))
     params = jax.tree.map(lambda *leaves: jnp.stack(leaves),
                           *[jax.tree.map(lambda x, run=run: x[run], snaps[s]) for s, run in chosen])
     return members, params
