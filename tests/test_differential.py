@@ -9,7 +9,7 @@ from gamma_coop.overcooked import Overcooked, layout_names
 from gamma_coop.overcooked.layouts import PAPER_LAYOUTS, load_layout
 
 TWO_PLAYER = [n for n in layout_names() if load_layout(n).num_players == 2]
-STEPS = 6_000         # on the paper's layouts, both dynamics
+STEPS = 4_000         # on the paper's layouts, both dynamics (rare interleavings: test_simultaneous.py)
 OTHER_STEPS = 4_000   # on the other shipped layouts (new dynamics): same rules, keeps CI near its budget
 EPISODE = 400
 # Interact-heavy random actions make pickups, drops, pots and collisions frequent.
