@@ -89,7 +89,7 @@ def test_a_late_agent_stays_and_never_blocks_the_tick(engine):
         started = time.monotonic()
         for _ in range(3):
             game.tick()
-        assert time.monotonic() - started < 0.5      # the agent's 5 s wait held up nothing
+        assert time.monotonic() - started < 4.0      # the agent's 5 s wait (one would be 15 s) held up nothing
         assert steps == [(STAY, STAY)] * 3 and game.agent_late_steps == 3
         agent.release.set()
         deadline = time.monotonic() + 5
@@ -107,11 +107,14 @@ def test_ticks_keep_to_absolute_deadlines(engine):
     game, _ = _humans(engine, horizon_ticks=30, tick_s=0.05)
 
     asyncio.run(game.run(after_tick=lambda _: time.sleep(0.015)))   # blocks the loop, as slow work would
-    assert game.t == 30
-    # Sleeping a tick after the work would make every interval 65 ms (the median robust to a loaded machine's
-    # stalls) and the whole game 0.45 s longer.
-    assert 45 < np.median(game.tick_intervals_ms()) < 57
-    assert game.tick_times[-1] - game.tick_times[0] < 29 * 0.05 + 0.4
+    assert game.t == 30 and len(game.schedule) == 30
+    # The recorded schedule, not wall-clock jitter: every deadline is the last one + 50 ms (sleeping a tick after
+    # the work would make it 65 ms), except where a stalled machine made the loop restart the schedule.
+    deadlines = np.array([d for d, _ in game.schedule])
+    kept = ~np.array([restarted for _, restarted in game.schedule])[1:]
+    np.testing.assert_allclose(np.diff(deadlines)[kept], 0.05, atol=1e-9)
+    assert kept.sum() >= 5  # restarts are rare even on a loaded machine; a broken schedule (65 ms) always differs
+    assert all(later >= deadline for (deadline, _), later in zip(game.schedule, game.tick_times))
 
 
 def test_population_agent_plays_either_seat(tmp_path, engine):

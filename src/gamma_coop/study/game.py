@@ -164,6 +164,8 @@ class Game:
         self.agent_late_steps = 0
         self.rejected_messages = 0
         self.tick_times: list[float] = []     # monotonic time of every tick
+        self.schedule: list[tuple[float, bool]] = []  # run(): each tick's deadline (loop time), and whether the
+                                                      # schedule restarted there after falling behind
         self.stopped = False
         for seat in seats:
             if seat is not None:
@@ -209,8 +211,9 @@ class Game:
         """Tick on absolute deadlines until the horizon or `stop()`. If the loop falls more than a tick behind
         (an overloaded machine), the schedule restarts from now rather than bursting to catch up."""
         loop = asyncio.get_running_loop()
-        deadline = loop.time() + self.tick_s
+        deadline, restarted = loop.time() + self.tick_s, True
         while not self.done and not self.stopped:
+            self.schedule.append((deadline, restarted))
             await asyncio.sleep(max(0.0, deadline - loop.time()))
             if self.stopped:
                 break
@@ -218,9 +221,9 @@ class Game:
             result = after_tick(self)
             if result is not None:
                 await result
-            deadline += self.tick_s
+            deadline, restarted = deadline + self.tick_s, False
             if loop.time() > deadline + self.tick_s:
-                deadline = loop.time() + self.tick_s
+                deadline, restarted = loop.time() + self.tick_s, True
 
     def stop(self) -> None:
         self.stopped = True
