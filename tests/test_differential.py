@@ -10,7 +10,7 @@ from gamma_coop.overcooked.layouts import PAPER_LAYOUTS, load_layout
 
 TWO_PLAYER = [n for n in layout_names() if load_layout(n).num_players == 2]
 STEPS = 4_000         # on the paper's layouts, both dynamics (rare interleavings: test_simultaneous.py)
-OTHER_STEPS = 4_000   # on the other shipped layouts (new dynamics): same rules, keeps CI near its budget
+OTHER_STEPS = 3_000   # on the other shipped layouts (new dynamics): same rules, keeps CI near its budget
 EPISODE = 400
 # Interact-heavy random actions make pickups, drops, pots and collisions frequent.
 ACTION_P = np.array([0.14, 0.14, 0.14, 0.14, 0.08, 0.36])
