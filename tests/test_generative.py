@@ -78,6 +78,22 @@ def test_windows_replay_exactly_the_recorded_observations(env, dataset):
     assert rand[:, 2].max() <= 150 - chunk and (rand[:, 3] == 0).all() and len(rand) == len(windows)
 
 
+@pytest.mark.parametrize("encoding", ["featurized", "lossless"])
+def test_cached_observations_give_the_replayed_windows(env, dataset, encoding):
+    """Training gathers windows from observations computed once; they must be the replayed ones, on covering
+    windows (skips, the moved last window) and on random ones."""
+    seqs = to_sequences(dataset, env)
+    cached, replayed = Replayer(seqs, encoding, 40, cached=True), Replayer(seqs, encoding, 40)
+    assert cached.cached and not replayed.cached
+    assert not Replayer(seqs, encoding, 40, cached=True, cache_bytes=1000).cached  # too big: replay instead
+    for windows in (covering_windows(seqs, 40), random_windows(np.random.default_rng(3), seqs, 40)):
+        (o1, a1, m1), (o2, a2, m2) = cached.materialize(windows), replayed.materialize(windows)
+        np.testing.assert_array_equal(m1, m2)
+        assert o1.dtype == o2.dtype and m1.sum() > 0.9 * m1.size
+        np.testing.assert_array_equal(o1[m1], o2[m2])
+        np.testing.assert_array_equal(a1[m1], a2[m2])
+
+
 def _stepwise_logits(cfg, params, obs, actions, z):
     """Encoder and decoder run one step at a time by hand (no scan, no masking)."""
     B, T = actions.shape

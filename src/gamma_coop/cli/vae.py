@@ -10,7 +10,8 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import RESUME, SEED, console, err_console, fail, population, trajectories, vae
+from gamma_coop.cli.common import (JSON_OUT, RESUME, SEED, console, err_console, fail, population, trajectories, vae,
+                                   write_json)
 from gamma_coop.cli.train import vae_summary
 
 app = typer.Typer(help="The GAMMA VAE: human-adaptive fine-tuning, evaluation, VAE partners, latent space.",
@@ -98,8 +99,8 @@ def vae_play(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
              sampler: str = typer.Option("prior", help="latent sampler: prior | human | human_diag"),
              episodes: int = typer.Option(8, min=2, help="episodes per member and seat (and per member pair)"),
              temperature: float = typer.Option(1.0, min=1e-3), seed: int = SEED):
-    """Are VAE partners competent and diverse? Their returns with the population's members beside the members'
-    own cross-play, and the spread of their behaviour (per-episode event counts) beside the members'."""
+    """Are VAE partners competent? Their returns with the population's members beside the members' own cross-play
+    (whether they reach behaviour the members do not: `gamma vae coverage`)."""
     from gamma_coop.evaluation.vae_checks import vae_with_population
     model = vae(vae_dir)
     pop, _ = population(str(population_dir))
@@ -107,16 +108,53 @@ def vae_play(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
         r = vae_with_population(model, pop, sampler, episodes, temperature, seed)
     except ValueError as err:
         fail(str(err))
-    table = Table("partner", "return with the members", "behaviour spread",
+    table = Table("partner", "return with the members",
                   title=f"VAE partners (z ~ {sampler}, temperature {temperature}) with {r['members']} training "
                         f"members of {pop.path} on {pop.layout}")
-    table.add_row("members (cross-play, all ordered pairs)", f"{r['member_return']:.1f}", f"{r['member_spread']:.2f}")
+    table.add_row("members (cross-play, all ordered pairs)", f"{r['member_return']:.1f}")
     table.add_row(f"VAE, a new z every episode ({r['vae_episodes']} episodes)",
-                  f"{r['vae_return']:.1f} +- {r['vae_return_se']:.1f}", f"{r['vae_spread']:.2f}")
+                  f"{r['vae_return']:.1f} +- {r['vae_return_se']:.1f}")
     console.print(table)
     ratio = r["vae_return"] / r["member_return"] if r["member_return"] > 0 else float("nan")
-    console.print(f"competence: VAE / population cross-play = {ratio:.2f}; diversity: VAE / population spread = "
-                  f"{r['vae_spread'] / max(r['member_spread'], 1e-9):.2f}")
+    console.print(f"competence: VAE / population cross-play = {ratio:.2f}")
+
+
+@app.command("coverage")
+def vae_coverage(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
+                 population_dir: Path = typer.Option(..., "--population",
+                                                     help="the population the VAE was trained on (with held-out "
+                                                          "members)"),
+                 human: Optional[str] = typer.Option(None, help="human reference data too, e.g. human:test"),
+                 episodes: int = typer.Option(200, min=10, help="episodes per set"),
+                 seed: int = SEED, json_out: Optional[Path] = JSON_OUT):
+    """Novelty: do VAE partners cover behaviour of partners the VAE never saw (held-out members, humans) better
+    than the training population does? k-NN recall / precision, nearest-neighbour distance, likelihood."""
+    from gamma_coop.evaluation.coverage import measure_coverage
+    model = vae(vae_dir)
+    pop, _ = population(str(population_dir))
+    humans = trajectories(human, model.layout)[0] if human else None
+    try:
+        result = measure_coverage(model, pop, humans, episodes=episodes, seed=seed)
+    except ValueError as err:
+        fail(str(err))
+    console.print(coverage_table(result, f"{model.layout}: VAE {vae_dir} vs population {pop.path}"))
+    write_json(json_out, result)
+
+
+def coverage_table(result: dict, title: str) -> Table:
+    table = Table("reference H", "set", "recall", "precision", "NN distance", "recall (latent)",
+                  "precision (latent)", "log-lik / step", "return", "claim holds", title=title)
+    for ref, row in result["references"].items():
+        for g in ("G_vae", "G_pop"):
+            ev, lat = row["events"][g], row["latent"][g]
+            table.add_row(f"{ref} ({result['chunks'][ref]} chunks)", g, f"{ev['recall']:.3f}",
+                          f"{ev['precision']:.3f}", f"{ev['nn_distance']:.2f}", f"{lat['recall']:.3f}",
+                          f"{lat['precision']:.3f}", f"{row['log_likelihood'][g]:.3f}",
+                          f"{result['return'][g]:.1f}",
+                          ("yes" if result["verdict"][ref]["holds"] else "no: " + ", ".join(
+                              k for k, v in result["verdict"][ref].items() if k != "holds" and not v))
+                          if g == "G_vae" else "")
+    return table
 
 
 @app.command("latent-plot")

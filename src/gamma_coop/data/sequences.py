@@ -97,24 +97,78 @@ def second_half(mask):
 
 class Replayer:
     """Observations of windows by replaying their trajectories: `(obs [B, chunk, ...], actions [B, chunk],
-    mask [B, chunk])` for the windows' player; mask is False past a trajectory's end and on skipped steps. Data lives on the
-    device once; each call sends only the window indices."""
+    mask [B, chunk])` for the windows' player; mask is False past a trajectory's end and on skipped steps. Data
+    lives on the device once; each call sends only the window indices.
 
-    def __init__(self, seqs: Sequences, encoding: str, chunk: int):
+    `cached=True` (training, which reads every step many times) replays every trajectory once up front and keeps
+    all its observations, [N, T, 2, ...] in the narrowest dtype that holds them exactly (float16 for the
+    featurized values, which are small integers), when they fit in `cache_bytes`; a window is then a gather
+    instead of a replay from the trajectory's start (which costs T env steps per window). Either way a call
+    returns the same values on every step the mask keeps."""
+
+    def __init__(self, seqs: Sequences, encoding: str, chunk: int, cached: bool = False,
+                 cache_bytes: int = 4 << 30):
         self.seqs, self.encoding, self.chunk = seqs, encoding, chunk
         self.starts = jax.device_put(seqs.starts)
         self.actions = jax.device_put(seqs.actions)
         self.lengths = jax.device_put(seqs.lengths)
+        space = seqs.env.observation_space(encoding)
+        itemsize = 2 if encoding == "featurized" else space.dtype.itemsize
+        size = seqs.actions.size * int(np.prod(space.shape)) * itemsize
+        self.observations = self._observe_all() if cached and size <= cache_bytes else None
+
+    @property
+    def cached(self) -> bool:
+        return self.observations is not None
 
     def __call__(self, windows: np.ndarray):
         w = jnp.asarray(windows, jnp.int32)
+        if self.cached:
+            return _gather_windows(self.chunk, self.observations, self.actions, self.lengths,
+                                   w[:, 0], w[:, 1], w[:, 2], w[:, 3])
         return _replay_windows(self.seqs.env, self.encoding, self.chunk, self.starts, self.actions, self.lengths,
                                w[:, 0], w[:, 1], w[:, 2], w[:, 3])
+
+    def _observe_all(self, rows_per_call: int = 64) -> jax.Array:
+        n = len(self.seqs)
+        parts = []
+        for i in range(0, n, rows_per_call):
+            rows = jnp.arange(i, i + rows_per_call) % n  # one shape for every call (the last one wraps around)
+            parts.append(np.asarray(_observe_rows(self.seqs.env, self.encoding, self.starts, self.actions, rows)))
+        obs = np.concatenate(parts)[:n]
+        if self.encoding == "featurized" and np.array_equal(obs.astype(np.float16).astype(obs.dtype), obs):
+            obs = obs.astype(np.float16)
+        return jax.device_put(obs)
 
     def materialize(self, windows: np.ndarray, batch: int = 256):
         """All windows at once, as numpy (for small datasets, e.g. behaviour cloning)."""
         parts = [jax.device_get(self(windows[i:i + batch])) for i in range(0, len(windows), batch)]
         return tuple(np.concatenate(xs) for xs in zip(*parts))
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _observe_rows(env: Overcooked, encoding: str, starts, actions, rows):
+    """Both players' observations at every step of trajectories `rows`: [R, T, 2, ...]."""
+    state = jax.tree.map(lambda x: x[rows], starts)
+    step = jax.vmap(lambda s, a: env.step(None, s, a)[0])
+
+    def record(state, joint):
+        return step(state, joint), observe(env, encoding, state)
+
+    _, obs = jax.lax.scan(record, state, actions[rows].astype(jnp.int32).swapaxes(0, 1))
+    return obs.swapaxes(0, 1)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _gather_windows(chunk: int, observations, actions, lengths, row, player, offset, skip):
+    k = jnp.arange(chunk)
+    t = offset[:, None] + k
+    at = jnp.minimum(t, actions.shape[1] - 1)
+    obs = observations[row[:, None], at, player[:, None]]
+    if obs.dtype == jnp.float16:
+        obs = obs.astype(jnp.float32)
+    mask = (k >= skip[:, None]) & (t < lengths[row][:, None])
+    return obs, actions[row[:, None], at, player[:, None]].astype(jnp.int32), mask
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))

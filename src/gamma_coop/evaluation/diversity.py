@@ -33,11 +33,3 @@ def tomato_share(events: np.ndarray) -> np.ndarray:
     diag = np.stack([events[i, i].sum(0) for i in range(len(events))])  # [M, K], both seats
     total = diag[:, onion] + diag[:, tomato]
     return np.where(total > 0, diag[:, tomato] / np.maximum(total, 1e-9), np.nan)
-
-
-def behaviour_spread(events: np.ndarray) -> float:
-    """events [N, K]: one agent's event counts in each of N episodes. The spread of its behaviour across
-    episodes: sqrt of the summed variance of the counts (0 = every episode the same mix of pickups, pottings,
-    deliveries; larger = episodes that differ in what the agent does and how much)."""
-    e = np.asarray(events, np.float64)
-    return float(np.sqrt(e.var(0, ddof=1).sum())) if len(e) > 1 else 0.0

@@ -1,7 +1,7 @@
 """Is the VAE a good partner model? How well it predicts held-out behaviour (action accuracy with z from the
 posterior, inferred online, or 0, beside a BC model on the same steps; the data's likelihood under latent
-samplers), and whether its partners are competent and diverse (returns and behaviour spread with a population's
-members, beside the members' own cross-play)."""
+samplers), and whether its partners are competent (returns with a population's members, beside the members' own
+cross-play). Whether they reach behaviour the members do not: `gamma_coop.evaluation.coverage`."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ import jax
 import numpy as np
 
 from gamma_coop.data.sequences import Replayer, covering_windows, to_sequences
-from gamma_coop.evaluation.diversity import behaviour_spread
 from gamma_coop.generative.adapt import marginal_log_likelihood
 from gamma_coop.generative.partner import vae_agent
 from gamma_coop.generative.vae import ACCURACY_MODES, VAE, action_accuracy, evaluate
@@ -51,7 +50,8 @@ def vae_accuracy(model: VAE, trajectories: list, source: str, bc: Optional[Popul
 def vae_with_population(model: VAE, pop: Population, sampler: str = "prior", episodes: int = 8,
                         temperature: float = 1.0, seed: int = 0) -> dict:
     """VAE partners (a new z every episode) with each training member in both seats, `episodes` times, beside
-    every ordered pair of members `episodes` times: returns and behaviour spreads of the modelled seat."""
+    every ordered pair of members `episodes` times: their returns (is a VAE partner competent?). Whether
+    VAE partners reach behaviour the members do not is `gamma_coop.evaluation.coverage`."""
     if (pop.layout, pop.dynamics) != (model.layout, model.dynamics):
         raise ValueError(f"the VAE plays {model.layout}/{model.dynamics}, the population {pop.layout}/{pop.dynamics}")
     env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
@@ -60,13 +60,11 @@ def vae_with_population(model: VAE, pop: Population, sampler: str = "prior", epi
     partner = Agent(*vae_agent(model, (sampler,), temperature))
     key = jax.random.PRNGKey(seed)
     pairs = pair_schedule(m, m * m * episodes, np.random.default_rng(seed))  # every ordered pair `episodes` times
-    xp_returns, xp_events, _ = play(env, members, members, pairs, jax.random.fold_in(key, 1))
+    xp_returns, _, _ = play(env, members, members, pairs, jax.random.fold_in(key, 1))
     ids = np.repeat(np.arange(m), episodes)
-    r0, e0, _ = play(env, partner, members, np.stack([np.zeros_like(ids), ids], 1), jax.random.fold_in(key, 2))
-    r1, e1, _ = play(env, members, partner, np.stack([ids, np.zeros_like(ids)], 1), jax.random.fold_in(key, 3))
+    r0, _, _ = play(env, partner, members, np.stack([np.zeros_like(ids), ids], 1), jax.random.fold_in(key, 2))
+    r1, _, _ = play(env, members, partner, np.stack([ids, np.zeros_like(ids)], 1), jax.random.fold_in(key, 3))
     vae_returns = np.concatenate([r0, r1])
     mean, se = mean_se(vae_returns)
     return {"members": m, "member_return": float(xp_returns.mean()), "vae_return": mean, "vae_return_se": se,
-            "vae_episodes": len(vae_returns),
-            "member_spread": behaviour_spread(np.concatenate([xp_events[:, 0], xp_events[:, 1]])),
-            "vae_spread": behaviour_spread(np.concatenate([e0[:, 0], e1[:, 1]]))}
+            "vae_episodes": len(vae_returns)}

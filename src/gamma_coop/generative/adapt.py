@@ -1,7 +1,8 @@
 """Human-adaptive GAMMA (GAMMA-HA): fine-tune a VAE on a little human data and centre the sampler on humans.
 
 * DFT trains the decoder only (the encoder, hence q and its KL, stay those of the base model);
-* FFT trains both with a constant, larger KL weight beta (the paper's remedy for FFT overfitting small data).
+* FFT trains both, beta annealed linearly up to a larger KL weight (the paper's remedy for FFT overfitting
+  small data; the official scripts: 0.01 -> 2), the model chosen by the base model's KL target.
 z_bar = the mean of the encoder means over `chunks` random chunks of every human (trajectory, player); the
 samplers N(z_bar, I) ("human") and N(z_bar, diag(empirical variance)) ("human_diag") join the manifest.
 `marginal_log_likelihood` measures how well a sampler explains held-out humans:
@@ -37,10 +38,12 @@ def finetune(vae: VAE, human: Sequences, mode: str, out: Path, *, source: str, b
         raise ValueError(f"human data is {human.env.layout.name}/{human.env.dynamics}, the VAE was trained on "
                          f"{vae.layout}/{vae.dynamics}")
     base = VAETrainConfig.from_dict(vae.manifest["config"])
-    # DFT leaves q untouched, so no KL target applies; FFT keeps the base model's target.
+    # DFT leaves q untouched, so no KL target applies and beta stays at `beta`; FFT anneals beta from the base
+    # model's start to `beta` (the official scripts: 0.01 -> 2) and is selected by the base model's KL target.
     target = math.inf if mode == "dft" else base.kl_target
-    cfg = dataclasses.replace(base, epochs=epochs, lr=lr, beta_start=beta, beta_end=beta, val_fraction=0.25,
-                              kl_targets=(target,), kl_target=target, seed=seed,
+    cfg = dataclasses.replace(base, epochs=epochs, lr=lr, beta_schedule="linear",
+                              beta_start=beta if mode == "dft" else base.beta_start, beta_end=beta,
+                              val_fraction=0.25, kl_targets=(target,), kl_target=target, seed=seed,
                               train="decoder" if mode == "dft" else "all")
     tuned = train_vae(human, cfg, out, source=source, resume=resume, init_params=vae.params, console=console,
                       extra={"finetune": {"mode": mode, "beta": beta, "base": str(vae.path)}})

@@ -5,20 +5,29 @@ every epoch) from one player of a trajectory:
 
     ELBO(chunk) = E_{z ~ q(z | chunk)} [ sum_t log p(a_t | z, tau_0..t-1) ] - beta * KL(q(z | chunk) || N(0, I))
 
-with beta annealed linearly from `beta_start` to `beta_end` over the epochs (one-sample reparameterised
-estimate; the loss is -ELBO summed over a batch and divided by its number of steps). As beta grows the
-posterior's KL falls; after every epoch the validation log-likelihood and KL are measured, and for each target in
-`kl_targets` the model with the best validation log-likelihood among the epochs whose validation KL is under the
-target is kept. `kl_target` (32 by default, as in the paper) names the model the artifact serves.
+(one-sample reparameterised estimate; the loss is -ELBO summed over a batch and divided by its number of steps).
+After every epoch the validation log-likelihood and KL are measured, and for each target in `kl_targets` the model
+with the best validation log-likelihood among the epochs whose validation KL is under the target is kept.
+`kl_target` (32 by default, 7 for forced_coordination with CoMeDi, as in the paper) names the model the artifact
+serves. That selection means something only if validation KL comes down to the target while the model is good,
+so beta follows one of two schedules:
 
-Fine-tuning (GAMMA-HA) reuses the same loop: `train="decoder"` freezes the encoder (DFT); `train="all"` with a
-larger constant beta is FFT.
+* "kl" (training a VAE): `warmup_epochs` at `beta_start` (0.01: the latent is nearly free, so the encoder learns
+  to use it and KL rises well above the target), then after every epoch beta moves one step, times or divided by
+  `beta_step`, towards holding validation KL inside `kl_band` x the target: up while KL is above the band, down
+  while below, kept while inside, always within [beta_start, beta_end]. The paper's schedule is linear in epochs
+  "to control a target value for the KL"; geometric steps reach the needed beta, which can be anywhere in
+  0.01 .. 1, in a few epochs, and the band holds KL at the target for the rest of training;
+* "linear": beta_start -> beta_end linearly over the epochs (fine-tuning: DFT at a constant beta, FFT 0.01 -> 2).
+
+Fine-tuning (GAMMA-HA) reuses the same loop: `train="decoder"` freezes the encoder (DFT); `train="all"` is FFT.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 import time
 from pathlib import Path
 from typing import Optional
@@ -37,6 +46,7 @@ from gamma_coop.overcooked import example_obs
 from gamma_coop.progress import track
 from gamma_coop.training import ResumableRun
 
+VAE_FORMAT = "gamma-vae-v2"  # v2: the GRU written out (sequences hoist its input half), new parameter names
 KL_TARGETS = (1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100, 150)
 MODELS = "models.npz"
 
@@ -51,6 +61,10 @@ class VAETrainConfig:
     max_grad_norm: float = 1.0
     beta_start: float = 0.01
     beta_end: float = 1.0
+    beta_schedule: str = "kl"     # "kl" (controlled towards the KL target) or "linear"
+    warmup_epochs: int = 3        # "kl": epochs at beta_start before the control starts
+    beta_step: float = 1.5        # "kl": the factor of one step
+    kl_band: tuple[float, float] = (0.75, 0.95)  # "kl": where validation KL is held, as fractions of kl_target
     chunk: int = 100
     val_fraction: float = 0.3     # of the trajectories (both players of a trajectory stay on one side)
     val_windows: int = 2048       # a fixed random subset of the validation windows, measured every epoch
@@ -66,11 +80,25 @@ class VAETrainConfig:
             raise ValueError(f"kl_target {self.kl_target} is not one of kl_targets {list(self.kl_targets)}")
         if self.epochs < 1 or self.batch < 1 or self.chunk < 1:
             raise ValueError("epochs, batch and chunk must be positive")
+        if self.beta_schedule not in ("kl", "linear"):
+            raise ValueError(f"beta_schedule must be 'kl' or 'linear', not {self.beta_schedule!r}")
+        if not (0 < self.kl_band[0] < self.kl_band[1] <= 1) or self.beta_step <= 1:
+            raise ValueError(f"kl_band must be 0 < low < high <= 1 and beta_step > 1 (got {self.kl_band}, "
+                             f"{self.beta_step})")
 
-    def beta(self, epoch: int) -> float:
-        if self.epochs == 1:
-            return self.beta_end
-        return self.beta_start + (self.beta_end - self.beta_start) * epoch / (self.epochs - 1)
+    def beta(self, epoch: int, val_kl: tuple[float, ...] = (), betas: tuple[float, ...] = ()) -> float:
+        """beta for `epoch`, given the validation KL and beta of the epochs before it (the "kl" schedule's
+        feedback; both come from the run's history, so a resumed run continues the same sequence)."""
+        if self.beta_schedule == "linear":
+            if self.epochs == 1:
+                return self.beta_end
+            return self.beta_start + (self.beta_end - self.beta_start) * epoch / (self.epochs - 1)
+        if epoch < self.warmup_epochs or not betas:
+            return self.beta_start
+        low, high = (f * self.kl_target for f in self.kl_band)
+        kl, beta = val_kl[-1], betas[-1]
+        beta = beta * self.beta_step if kl > high else beta / self.beta_step if kl < low else beta
+        return float(min(max(beta, self.beta_start), self.beta_end))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -80,6 +108,7 @@ class VAETrainConfig:
         d = dict(d)
         d["net"] = VAEConfig.from_dict(d["net"])
         d["kl_targets"] = tuple(d["kl_targets"])
+        d["kl_band"] = tuple(d.get("kl_band", cls.kl_band))
         return cls(**d)
 
 
@@ -170,7 +199,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     train_rows, val_rows = split_rows(len(seqs), cfg.val_fraction, rng)
     val_all = covering_windows(seqs, cfg.chunk, val_rows)
     val_w = val_all[np.sort(rng.choice(len(val_all), min(cfg.val_windows, len(val_all)), replace=False))]
-    replay = Replayer(seqs, cfg.net.obs, cfg.chunk)
+    replay = Replayer(seqs, cfg.net.obs, cfg.chunk, cached=True)
     key = jax.random.PRNGKey(cfg.seed)
     obs0 = example_obs(seqs.env.layout.name, cfg.net.obs)
     params = init_params if init_params is not None else init_vae(cfg.net, jax.random.fold_in(key, 1), obs0)
@@ -182,9 +211,9 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     state, history, start = run.restore(state)
 
     @jax.jit
-    def train_step(state_pv, windows, key, beta):
+    def train_step(state_pv, batch, key, beta):
         params, opt_state = state_pv
-        obs, actions, mask = replay(windows)
+        obs, actions, mask = batch
         (loss, (ll, kl)), grads = jax.value_and_grad(
             lambda p: loss_fn(cfg.net, p, obs, actions, mask, key, beta), has_aux=True)(params)
         updates, opt_state = opt.update(grads, opt_state, params)
@@ -193,13 +222,13 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     t0 = time.perf_counter()
     with track("vae", cfg.epochs, "epochs", completed=start, console=console) as update:
         for epoch in range(start, cfg.epochs):
-            beta = cfg.beta(epoch)
+            beta = cfg.beta(epoch, tuple(h["val_kl"] for h in history), tuple(h["beta"] for h in history))
             windows = random_windows(np.random.default_rng([cfg.seed, epoch]), seqs, cfg.chunk, train_rows)
             windows = windows[np.random.default_rng([cfg.seed, epoch, 1]).permutation(len(windows))]
             batch = min(cfg.batch, len(windows))
             pv, losses = (state["params"], state["opt_state"]), []
             for b in range(len(windows) // batch):
-                pv, metrics = train_step(pv, windows[b * batch:(b + 1) * batch],
+                pv, metrics = train_step(pv, replay(windows[b * batch:(b + 1) * batch]),
                                          jax.random.fold_in(jax.random.fold_in(key, epoch), b), beta)
                 losses.append(metrics)
             state["params"], state["opt_state"] = pv
@@ -222,10 +251,15 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
         raise CheckpointError(f"no epoch reached a validation KL under the target {cfg.kl_target} "
                               f"(lowest {min(h['val_kl'] for h in history):.1f}); train longer or pick a larger "
                               f"kl_target; the per-epoch metrics are in {out / 'metrics.csv'}")
+    served_kl = history[chosen[served]]["val_kl"]
+    if math.isfinite(cfg.kl_target) and served_kl < 0.7 * cfg.kl_target:
+        console.print(f"[yellow]VAE: the served model's validation KL is {served_kl:.1f}, under 0.7 x its target "
+                      f"{cfg.kl_target:g} (the highest KL of any epoch: {max(h['val_kl'] for h in history):.1f}); "
+                      f"the data or the epochs do not let the latent carry that much[/]")
     kept = {target_key(t): state["kept"][i] for i, (t, c) in enumerate(zip(cfg.kl_targets, chosen)) if c is not None}
     save_checkpoint(out / MODELS, kept, {"targets": list(kept)})
     env = seqs.env
-    manifest = {"format": "gamma-vae-v1", "layout": env.layout.name, "dynamics": env.dynamics,
+    manifest = {"format": VAE_FORMAT, "layout": env.layout.name, "dynamics": env.dynamics,
                 "horizon": env.horizon, "net": dataclasses.asdict(cfg.net), "config": cfg.to_dict(),
                 "data": {"source": source, "trajectories": len(seqs), "train_trajectories": len(train_rows),
                          "val_trajectories": len(val_rows), "val_windows": len(val_w), "val_rows": val_rows.tolist()},
@@ -268,6 +302,8 @@ def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
     path = Path(path)
 
     def parse(m):
+        if m.get("format") != VAE_FORMAT:
+            raise ValueError(f"format {m.get('format')!r}, not {VAE_FORMAT!r}: made by an older version, train it again")
         net = VAEConfig.from_dict(m["net"])
         return (net, target_key(m["kl_target"] if kl_target is None else kl_target),
                 init_vae(net, jax.random.PRNGKey(0), example_obs(m["layout"], net.obs)))

@@ -7,9 +7,10 @@ dense layers and LayerNorm; both concatenated, a dense layer, a GRU, LayerNorm. 
 diagonal Gaussian whose log-std is a learned, state-independent parameter, read at the last step of the
 trajectory; the decoder's head is a categorical over the six actions at every step.
 
-Each module is one time step, batched: `(hidden, obs, cond) -> (hidden, out)`, so the same decoder serves
-training (scanned over a chunk) and play (one step per env step inside a rollout). `encode` and `decode` scan
-them over [B, T] chunks; steps where `mask` is False leave the GRU state untouched.
+Each module called is one time step, batched: `(hidden, obs, cond) -> (hidden, out)`, so the same decoder serves
+play (one step per env step inside a rollout). `encode` and `decode` run [B, T] chunks: the per-step layers for
+all steps at once, then a scan of only the GRU's recurrence (most of the work no longer waits on the previous
+step); steps where `mask` is False leave the GRU state untouched.
 """
 
 from __future__ import annotations
@@ -48,40 +49,90 @@ class VAEConfig:
 
 
 class Body(nn.Module):
+    """One time step is `__call__(hidden, obs, cond) -> (hidden, features)`. Everything before the GRU's recurrence
+    depends on the step's inputs alone, so sequences compute it for all steps at once (`inputs`, any leading
+    shape) and scan only `recur`, the part that needs the previous hidden state: one small matmul per step.
+    The GRU is written out (the gate formulas of flax's GRUCell) to hoist its input projection as well."""
     cfg: VAEConfig
 
-    @nn.compact
-    def __call__(self, hidden, obs, cond):
+    def setup(self):
         cfg = self.cfg
-        _, x = Torso(cfg.torso_config)(None, obs, None)
-        x = nn.LayerNorm()(x)
-        c = nn.relu(nn.Dense(cfg.cond)(cond))
-        c = nn.LayerNorm()(nn.relu(nn.Dense(cfg.cond)(c)))
-        x = nn.relu(nn.Dense(cfg.gru)(jnp.concatenate([x, c], -1)))
-        hidden, x = nn.GRUCell(cfg.gru)(hidden, x)
-        return hidden, nn.LayerNorm()(x)
+        self.torso = Torso(cfg.torso_config)
+        self.obs_norm = nn.LayerNorm()
+        self.cond_in, self.cond_out, self.cond_norm = nn.Dense(cfg.cond), nn.Dense(cfg.cond), nn.LayerNorm()
+        self.joint = nn.Dense(cfg.gru)
+        self.gates_x = nn.Dense(3 * cfg.gru)                                          # r, z, n from the input
+        self.gates_h = nn.Dense(3 * cfg.gru, kernel_init=nn.initializers.orthogonal())  # ... from the hidden state
+        self.out_norm = nn.LayerNorm()
+
+    def inputs(self, obs, cond):
+        """The input half of the GRU's gates [..., 3 x gru] for observations [..., *obs] and conditions [..., c];
+        a condition with fewer leading axes (the decoder's z [B, L] for obs [B, T, ...]) holds for every step."""
+        lead = obs.shape[:obs.ndim - (1 if self.cfg.obs == "featurized" else 3)]
+        _, x = self.torso(None, obs.reshape(-1, *obs.shape[len(lead):]), None)
+        x = self.obs_norm(x).reshape(*lead, -1)
+        c = self.cond_norm(nn.relu(self.cond_out(nn.relu(self.cond_in(cond)))))
+        c = jnp.broadcast_to(c.reshape(*c.shape[:-1], *[1] * (x.ndim - c.ndim), c.shape[-1]), (*lead, c.shape[-1]))
+        return self.gates_x(nn.relu(self.joint(jnp.concatenate([x, c], -1))))
+
+    def recur(self, hidden, gates_x):
+        r_x, z_x, n_x = jnp.split(gates_x, 3, -1)
+        r_h, z_h, n_h = jnp.split(self.gates_h(hidden), 3, -1)
+        r, z = nn.sigmoid(r_x + r_h), nn.sigmoid(z_x + z_h)
+        return (1 - z) * jnp.tanh(n_x + r * n_h) + z * hidden
+
+    def features(self, hidden):
+        return self.out_norm(hidden)
+
+    def __call__(self, hidden, obs, cond):
+        hidden = self.recur(hidden, self.inputs(obs, cond))
+        return hidden, self.features(hidden)
 
 
 class Encoder(nn.Module):
-    """One step of q: (hidden, obs, action) -> (hidden, mean, log_std); q(z | tau) is read at the last step."""
+    """q: one step `(hidden, obs, action) -> (hidden, mean, log_std)`; q(z | tau) is read at the last step."""
     cfg: VAEConfig
 
-    @nn.compact
+    def setup(self):
+        self.body = Body(self.cfg)
+        self.mean = nn.Dense(self.cfg.latent)
+        self.log_std = self.param("log_std", nn.initializers.zeros, (self.cfg.latent,))
+
+    def inputs(self, obs, action):
+        return self.body.inputs(obs, jax.nn.one_hot(action, NUM_ACTIONS))
+
+    def recur(self, hidden, gates_x):
+        return self.body.recur(hidden, gates_x)
+
+    def head(self, hidden):
+        mean = self.mean(self.body.features(hidden))
+        return mean, jnp.broadcast_to(self.log_std, mean.shape)
+
     def __call__(self, hidden, obs, action):
-        hidden, x = Body(self.cfg)(hidden, obs, jax.nn.one_hot(action, NUM_ACTIONS))
-        mean = nn.Dense(self.cfg.latent)(x)
-        log_std = self.param("log_std", nn.initializers.zeros, (self.cfg.latent,))
-        return hidden, mean, jnp.broadcast_to(log_std, mean.shape)
+        hidden = self.recur(hidden, self.inputs(obs, action))
+        return (hidden, *self.head(hidden))
 
 
 class Decoder(nn.Module):
-    """One step of p: (hidden, obs, z) -> (hidden, action logits)."""
+    """p: one step `(hidden, obs, z) -> (hidden, action logits)`."""
     cfg: VAEConfig
 
-    @nn.compact
+    def setup(self):
+        self.body = Body(self.cfg)
+        self.logits = nn.Dense(NUM_ACTIONS)
+
+    def inputs(self, obs, z):
+        return self.body.inputs(obs, z)
+
+    def recur(self, hidden, gates_x):
+        return self.body.recur(hidden, gates_x)
+
+    def head(self, hidden):
+        return self.logits(self.body.features(hidden))
+
     def __call__(self, hidden, obs, z):
-        hidden, x = Body(self.cfg)(hidden, obs, z)
-        return hidden, nn.Dense(NUM_ACTIONS)(x)
+        hidden = self.recur(hidden, self.inputs(obs, z))
+        return hidden, self.head(hidden)
 
 
 def init_vae(cfg: VAEConfig, key, obs_example) -> dict:
@@ -92,33 +143,29 @@ def init_vae(cfg: VAEConfig, key, obs_example) -> dict:
             "decoder": Decoder(cfg).init(k2, h, o, jnp.zeros((1, cfg.latent)))}
 
 
-def _scan_masked(step, hidden, xs, mask):
-    """Run step(hidden, *x_t) over time ([B, T, ...] inputs); masked-out steps keep the hidden state."""
-    def body(hidden, inputs):
-        *x, m = inputs
-        new, out = step(hidden, *x)
-        return jnp.where(m[:, None], new, hidden), out
-    xs = [jnp.swapaxes(x, 0, 1) for x in (*xs, mask)]
-    return jax.lax.scan(body, hidden, xs)
+def _hidden_states(module: nn.Module, params, gates_x, mask, every_step: bool = True):
+    """The GRU's hidden state after every step [B, T, gru] (or only after the last, [B, gru]) from the inputs'
+    gates [B, T, 3 gru]; steps where mask is False keep the previous state."""
+    def step(hidden, inputs):
+        g, m = inputs
+        hidden = jnp.where(m[:, None], module.apply(params, hidden, g, method="recur"), hidden)
+        return hidden, hidden if every_step else None
+    B = mask.shape[0]
+    last, hidden = jax.lax.scan(step, jnp.zeros((B, module.cfg.gru), gates_x.dtype),
+                                (jnp.swapaxes(gates_x, 0, 1), jnp.swapaxes(mask, 0, 1)))
+    return jnp.swapaxes(hidden, 0, 1) if every_step else last
 
 
 def encode(cfg: VAEConfig, enc_params, obs, actions, mask):
-    """q(z | chunk) for chunks obs [B, T, ...], actions [B, T]: (mean [B, L], log_std [B, L])."""
+    """q(z | chunk) for chunks obs [B, T, ...], actions [B, T]: (mean [B, L], log_std [B, L]), read from the GRU
+    state after the chunk's last valid step (the scan's final state: masked steps leave it alone)."""
     module = Encoder(cfg)
-    B = actions.shape[0]
-
-    def step(hidden, o, a):
-        hidden, mean, log_std = module.apply(enc_params, hidden, o, a)
-        return hidden, (mean, log_std)
-
-    _, (means, log_stds) = _scan_masked(step, jnp.zeros((B, cfg.gru)), (obs, actions), mask)
-    last = jnp.max(jnp.where(mask, jnp.arange(mask.shape[1]), 0), 1)  # the last valid step of each chunk
-    return means[last, jnp.arange(B)], log_stds[last, jnp.arange(B)]
+    gates = module.apply(enc_params, obs, actions, method="inputs")
+    return module.apply(enc_params, _hidden_states(module, enc_params, gates, mask, every_step=False), method="head")
 
 
 def decode(cfg: VAEConfig, dec_params, obs, z, mask):
     """Action logits [B, T, 6] of the decoder conditioned on z [B, L] (held for the whole chunk)."""
     module = Decoder(cfg)
-    B = z.shape[0]
-    _, logits = _scan_masked(lambda h, o: module.apply(dec_params, h, o, z), jnp.zeros((B, cfg.gru)), (obs,), mask)
-    return jnp.swapaxes(logits, 0, 1)
+    hidden = _hidden_states(module, dec_params, module.apply(dec_params, obs, z, method="inputs"), mask)
+    return module.apply(dec_params, hidden, method="head")
