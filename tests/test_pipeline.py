@@ -9,11 +9,12 @@ from typer.testing import CliRunner
 
 from gamma_coop.cli import app
 from gamma_coop.evaluation.report import write_report
-from gamma_coop.pipeline import METHODS, PipelineError, RunConfig, run_pipeline, vae_origin
+from gamma_coop.pipeline import METHODS, PipelineError, RunConfig, run_pipeline
 
 TINY = dict(layout="cramped_room", methods=("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA-HA-DFT", "FCP+GAMMA-Z"), seeds=2,
             fcp_seeds=2, heldout=1, population_steps=1, dataset_episodes=8, vae_epochs=1, vae_width=16,
-            finetune_epochs=1, bc_epochs=2, cooperator_steps=1, eval_episodes=2, curve_episodes=2, curve_points=2)
+            finetune_epochs=1, bc_epochs=2, cooperator_steps=1, eval_episodes=2, curve_episodes=2, curve_points=2,
+            coverage_episodes=10)
 
 
 @pytest.mark.slow
@@ -30,6 +31,10 @@ def test_tiny_pipeline_end_to_end(tmp_path):
     report = write_report(results, tmp_path / "report")
     html = report.read_text()
     assert "FCP+GAMMA &gt; FCP" in html and "data:image/gif;base64" in html and "data:image/png;base64" in html
+    assert "GAMMA-HA-DFT &gt; PPO-BC" in html  # tested against the held-out agents only
+    assert set(results["vaes"]) == {"fcp", "ha-dft"} and set(results["coverage"]) == {"fcp"}
+    assert set(results["coverage"]["fcp"]["references"]) == {"H_heldout", "H_human"}
+    assert "Novelty" in html and "(exploitable)" in html
     assert not results["cached_stages"]
 
     again = run_pipeline(cfg, tmp_path)  # everything is kept
@@ -57,7 +62,17 @@ def test_run_refuses_unknown_methods(tmp_path):
 
 
 def test_methods_name_the_population_and_vae_they_train_with():
-    assert vae_origin("fcp-dft") == ("fcp", "dft") and vae_origin("mep") == ("mep", None)
-    assert METHODS["GAMMA-HA-FFT"].population == "fcp" and METHODS["MEP+GAMMA"].population == "mep"
-    assert METHODS["PPO-BC+GAMMA"].population is None and METHODS["PPO-BC"].population is None
+    assert METHODS["GAMMA-HA-FFT"].population() == "fcp" and METHODS["GAMMA-HA-DFT"].population("mep") == "mep"
+    assert METHODS["MEP+GAMMA"].population() == "mep"
+    assert METHODS["PPO-BC+GAMMA"].population() is None and METHODS["PPO-BC"].population() is None
     assert METHODS["GAMMA-HA-DFT"].needs_human and not METHODS["FCP+GAMMA-Z"].needs_human
+    assert [m for m, spec in METHODS.items() if spec.exploits_proxy] == ["PPO-BC", "PPO-BC+GAMMA"]
+
+
+def test_human_adaptation_fine_tunes_the_mep_vae_when_the_run_trains_mep():
+    assert RunConfig.for_preset("quick").human_adaptation_base == "fcp"
+    with_mep = RunConfig.for_preset("quick", methods=("MEP", "MEP+GAMMA", "GAMMA-HA-DFT"))
+    assert with_mep.human_adaptation_base == "mep"
+    assert RunConfig.for_preset("quick", methods=("MEP", "GAMMA-HA-DFT"), ha_base="fcp").human_adaptation_base == "fcp"
+    with pytest.raises(ValueError, match="ha_base"):
+        RunConfig.for_preset("quick", ha_base="comedi")

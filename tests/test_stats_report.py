@@ -105,6 +105,23 @@ def test_hypotheses_for_the_methods_present():
     assert hypotheses(make_results(methods={"FCP": METHODS["FCP"]})) == []
 
 
+def test_methods_trained_on_a_model_of_humans_are_not_judged_on_the_human_proxy():
+    doc = make_results(methods={**METHODS, "PPO-BC+GAMMA": ("gamma", "PPO-BC", 95.0)})
+    doc["proxy"] = "bc_test"
+    for name in ("PPO-BC", "PPO-BC+GAMMA"):
+        doc["methods"][name]["exploits_proxy"] = True
+    on_proxy = [("FCP+GAMMA", "FCP"), ("GAMMA-HA-DFT", "FCP")]
+    assert hypotheses(doc, "bc_test") == on_proxy
+    assert [(c.a, c.b) for c in comparisons(doc, "bc_test")] == on_proxy
+    assert ("PPO-BC+GAMMA", "PPO-BC") in hypotheses(doc, "heldout")  # judged against the held-out agents
+    assert ("GAMMA-HA-DFT", "PPO-BC") in hypotheses(doc, "heldout")
+    # the best with the proxy, which normalises its column and is bold, is one of those judged on it
+    norm = normalised(doc, "bc_test")
+    assert norm["GAMMA-HA-DFT"][0] == pytest.approx(1.0) and norm["PPO-BC+GAMMA"][0] > 1.0
+    md = results_markdown(doc)
+    assert md.count("(exploitable)") == 2 and "**95." not in md
+
+
 def test_comparisons_are_holm_corrected_per_partner():
     doc = with_finals({"FCP": [40.0, 42.0, 41.0], "FCP+GAMMA": [70.0, 74.0, 72.0], "PPO-BC": [60.0, 50.0, 80.0],
                        "GAMMA-HA-DFT": [61.0, 52.0, 78.0]})

@@ -26,15 +26,15 @@ import numpy as np
 from rich.console import Console
 
 from gamma_coop.artifacts import atomic_write_bytes, fingerprint
-from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, run_sizes, selfplay_config,
-                                vae_config)
+from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, kl_target, run_sizes,
+                                selfplay_config, vae_config)
 from gamma_coop.sources import PartnerSource, population_partner
 
 
 @dataclasses.dataclass(frozen=True)
 class Method:
     family: str                 # "baseline" | "gamma" | "gamma-ha" | "zcond" (the report's grouping)
-    partners: str               # "population:fcp|mep|comedi", "bc", "vae:fcp|mep|comedi|human|fcp-dft|fcp-fft"
+    partners: str               # "population:fcp|mep|comedi", "bc", "vae:fcp|mep|comedi|human|ha-dft|ha-fft"
     base: Optional[str] = None  # X of "X+GAMMA": the hypothesis X+GAMMA > X
 
     @property
@@ -43,21 +43,23 @@ class Method:
         kind, _, which = self.partners.partition(":")
         return kind, which
 
-    @property
-    def population(self) -> Optional[str]:
-        """The population whose members (or whose dataset's VAE) it trains with; None for human-data partners."""
+    def population(self, ha_base: str = "fcp") -> Optional[str]:
+        """The population whose members (or whose dataset's VAE) it trains with; None for human-data partners.
+        GAMMA-HA fine-tunes the VAE of `ha_base`."""
         kind, which = self.source
-        return None if kind == "bc" or which == "human" else vae_origin(which)[0]
+        if kind == "bc" or which == "human":
+            return None
+        return ha_base if which.startswith("ha-") else which
 
     @property
     def needs_human(self) -> bool:
-        return self.partners in ("bc", "vae:human", "vae:fcp-dft", "vae:fcp-fft")
+        return self.partners in ("bc", "vae:human", "vae:ha-dft", "vae:ha-fft")
 
-
-def vae_origin(which: str) -> tuple[str, Optional[str]]:
-    """A VAE's training data and its fine-tuning on human data, if any: "fcp-dft" -> ("fcp", "dft")."""
-    source, _, mode = which.partition("-")
-    return source, mode or None
+    @property
+    def exploits_proxy(self) -> bool:
+        """Trained against a model of the human data (PPO-BC, PPO-BC+GAMMA): the paper does not judge these with
+        the human proxy, which they "can easily exploit"."""
+        return self.partners in ("bc", "vae:human")
 
 
 METHODS = {
@@ -69,8 +71,8 @@ METHODS = {
     "MEP+GAMMA": Method("gamma", "vae:mep", "MEP"),
     "CoMeDi+GAMMA": Method("gamma", "vae:comedi", "CoMeDi"),
     "PPO-BC+GAMMA": Method("gamma", "vae:human", "PPO-BC"),
-    "GAMMA-HA-DFT": Method("gamma-ha", "vae:fcp-dft"),
-    "GAMMA-HA-FFT": Method("gamma-ha", "vae:fcp-fft"),
+    "GAMMA-HA-DFT": Method("gamma-ha", "vae:ha-dft"),
+    "GAMMA-HA-FFT": Method("gamma-ha", "vae:ha-fft"),
     "FCP+GAMMA-Z": Method("zcond", "vae:fcp"),  # z-conditioned Cooperator, trained with FCP+GAMMA's partners
 }
 DEFAULT_METHODS = ("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA-HA-DFT")
@@ -83,8 +85,10 @@ class RunConfig:
     seeds: int                           # Cooperator seeds per method
     fcp_seeds: int                       # the last `heldout` of them are evaluation partners
     heldout: int
-    mep_members: int
-    comedi_conventions: int
+    mep_members: int                     # the last `mep_heldout` of them are evaluation partners
+    mep_heldout: int
+    comedi_conventions: int              # the last `comedi_heldout` of them are evaluation partners
+    comedi_heldout: int
     population_steps: Optional[int]      # per self-play run (None: the preset's)
     dataset_episodes: int                # among the training members (plus a quarter among the held-out ones)
     vae_epochs: Optional[int]            # None: the preset's
@@ -101,6 +105,9 @@ class RunConfig:
     warmup_steps: Optional[int] = None   # PPO-BC's self-play warm-up (None: a fifth of the Cooperator's steps)
     mep_prioritised: bool = False        # MEP's prioritised partner sampling (else uniform, as most reimplementations)
     curve_episodes: int = 8              # the same at each learning-curve point
+    ha_base: Optional[str] = None        # the VAE GAMMA-HA fine-tunes: fcp | mep (None: mep when MEP runs, else fcp)
+    coverage: bool = True                # measure the VAEs' novelty (gamma_coop.evaluation.coverage)
+    coverage_episodes: int = 200         # per set of the novelty measures
 
     @classmethod
     def for_preset(cls, preset: str, **overrides) -> "RunConfig":
@@ -110,7 +117,15 @@ class RunConfig:
         unknown = [m for m in cfg.methods if m not in METHODS]
         if unknown:
             raise ValueError(f"unknown methods {', '.join(unknown)}; choose from {', '.join(METHODS)}")
+        if cfg.ha_base not in (None, "fcp", "mep"):
+            raise ValueError(f"ha_base must be fcp or mep, not {cfg.ha_base!r}")
         return cfg
+
+    @property
+    def human_adaptation_base(self) -> str:
+        """The official scripts fine-tune the MEP VAE; without MEP in the run, the FCP one."""
+        uses_mep = any(METHODS[m].population() == "mep" for m in self.methods)
+        return self.ha_base or ("mep" if uses_mep else "fcp")
 
 
 class PipelineError(Exception):
@@ -193,26 +208,38 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
     if not methods:
         raise PipelineError("no method left to run")
 
-    populations = {"fcp"} | {s.population for s in methods.values() if s.population}
+    base = cfg.human_adaptation_base
+    populations = {"fcp"} | {s.population(base) for s in methods.values() if s.population(base)}
     pop_dirs = {p: _population_stage(stages, cfg, out, p) for p in sorted(populations)}
     bc_dirs = _bc_stages(stages, cfg, out) if has_human else {}
     needed_vaes = {which for kind, which in (s.source for s in methods.values()) if kind == "vae"}
-    vae_dirs = {}
-    for source in sorted({vae_origin(v)[0] for v in needed_vaes}):
+    vae_dirs, vae_stages = {}, {}
+    for source in sorted({base if v.startswith("ha-") else v for v in needed_vaes}):
         data = (_dataset_stage(stages, cfg, out, source, pop_dirs[source]) if source != "human" else None)
-        vae_dirs[source] = _vae_stage(stages, cfg, out, source, data)
+        vae_dirs[source], vae_stages[source] = _vae_stage(stages, cfg, out, source, data), f"vae-{source}"
     for mode in ("dft", "fft"):
-        if f"fcp-{mode}" in needed_vaes:
-            vae_dirs[f"fcp-{mode}"] = _finetune_stage(stages, cfg, out, mode, vae_dirs["fcp"])
+        if f"ha-{mode}" in needed_vaes:
+            vae_dirs[f"ha-{mode}"] = _finetune_stage(stages, cfg, out, mode, base, vae_dirs[base])
+            vae_stages[f"ha-{mode}"] = f"vae-{base}-{mode}"
 
-    evaluators = {"heldout": (pop_dirs["fcp"], "heldout"), **({"bc_test": (bc_dirs["test"], "all")} if has_human
-                                                              else {})}
+    # evaluation partners: the held-out agents of every population trained, and the human proxy
+    evaluators = {("heldout" if p == "fcp" else f"heldout_{p}"): (d, "heldout") for p, d in pop_dirs.items()
+                  if _has_heldout(d)}
+    if has_human:
+        evaluators["bc_test"] = (bc_dirs["test"], "all")
     results = {"layout": cfg.layout, "preset": cfg.preset, "seeds": cfg.seeds, "partners": list(evaluators),
-               "methods": {}, "config": dataclasses.asdict(cfg)}
+               "proxy": "bc_test" if has_human else None, "methods": {}, "config": dataclasses.asdict(cfg),
+               "human_adaptation_base": base if any(s.family == "gamma-ha" for s in methods.values()) else None,
+               "vaes": {name: _vae_summary(path) for name, path in vae_dirs.items()}}
+    if cfg.coverage:
+        results["coverage"] = {source: _coverage_stage(stages, cfg, out, source, vae_dirs[source], pop_dirs[source],
+                                                       has_human)
+                               for source in vae_dirs if source in pop_dirs and _has_heldout(pop_dirs[source])}
     for name, spec in methods.items():
-        coop = _cooperator_stage(stages, cfg, out, name, spec, pop_dirs, bc_dirs, vae_dirs)
+        coop = _cooperator_stage(stages, cfg, out, name, spec, pop_dirs, bc_dirs, vae_dirs, vae_stages, base)
         evaluation = _evaluation_stage(stages, cfg, out, name, coop, evaluators)
         results["methods"][name] = {"family": spec.family, "base": spec.base if spec.base in methods else None,
+                                    "exploits_proxy": spec.exploits_proxy,
                                     "final": evaluation["final"], "curve": evaluation["curve"],
                                     "train_s": stages.records[f"cooperator-{_slug(name)}"]["wall_s"],
                                     "path": str(coop)}
@@ -225,6 +252,26 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
 # ------------------------------------------------------------------------------------------------ stages
 def _slug(name: str) -> str:
     return name.lower().replace("+", "-")
+
+
+def _has_heldout(pop_dir: Path) -> bool:
+    from gamma_coop.partners.population import load_population
+    return len(load_population(pop_dir).indices("heldout")) > 0
+
+
+def _vae_summary(path: Path) -> dict:
+    """The served model's KL beside its target, and the highest validation KL any epoch reached."""
+    import csv
+
+    from gamma_coop.generative.vae import load_vae
+    manifest = load_vae(path).manifest
+    with open(path / "metrics.csv", newline="") as f:
+        history = list(csv.DictReader(f))
+    return {"kl_target": manifest["kl_target"], "served": manifest["served"],
+            "max_val_kl": max(float(h["val_kl"]) for h in history), "epochs": len(history),
+            "trajectories": manifest["data"]["trajectories"], "wall_s": manifest["wall_s"],
+            "curve": [{"epoch": int(h["epoch"]), "beta": float(h["beta"]), "val_kl": float(h["val_kl"]),
+                       "val_ll": float(h["val_ll"])} for h in history]}
 
 
 def _has_human_data(layout: str) -> bool:
@@ -240,12 +287,12 @@ def _population_stage(stages: Stages, cfg: RunConfig, out: Path, method: str) ->
     from gamma_coop.populations.selfplay import PopulationJob, train_population
     if method == "comedi":
         job = ComediJob(cfg.layout, comedi_config(cfg.preset, cfg.layout, cfg.population_steps), cfg.seed,
-                        cfg.comedi_conventions)
+                        cfg.comedi_conventions, cfg.comedi_heldout)
         build = lambda path, resume: train_comedi(job, path, resume=resume, console=stages.console)
     else:
-        runs, heldout = (cfg.fcp_seeds, cfg.heldout) if method == "fcp" else (cfg.mep_members, 0)
+        runs, heldout = (cfg.fcp_seeds, cfg.heldout) if method == "fcp" else (cfg.mep_members, cfg.mep_heldout)
         job = PopulationJob(method, cfg.layout, selfplay_config(cfg.preset, cfg.layout, cfg.population_steps),
-                            cfg.seed, runs, heldout, ("init", "mid", "final") if method == "fcp" else ("final",),
+                            cfg.seed, runs, heldout, ("init", "mid", "final"),
                             entropy_alpha=MEP_ENTROPY_ALPHA if method == "mep" else 0.0)
         build = lambda path, resume: train_population(job, path, resume=resume, console=stages.console)
     return stages.run(f"population-{method}", out / "populations" / method, job.to_dict(), build)
@@ -281,7 +328,8 @@ def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Opt
     from gamma_coop.data import human, load_trajectories
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.vae import train_vae
-    vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs, seed=cfg.seed)
+    vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs, seed=cfg.seed,
+                         kl_target=kl_target(cfg.layout, source))
 
     def build(path, resume):
         if data is None:
@@ -295,7 +343,7 @@ def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Opt
     return stages.run(f"vae-{source}", out / "vae" / source, {"vae": vae_cfg.to_dict(), "data": upstream}, build)
 
 
-def _finetune_stage(stages: Stages, cfg: RunConfig, out: Path, mode: str, base_dir: Path) -> Path:
+def _finetune_stage(stages: Stages, cfg: RunConfig, out: Path, mode: str, base: str, base_dir: Path) -> Path:
     from gamma_coop.data import human
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.adapt import finetune
@@ -306,24 +354,45 @@ def _finetune_stage(stages: Stages, cfg: RunConfig, out: Path, mode: str, base_d
                  source="human:train", epochs=cfg.finetune_epochs, seed=cfg.seed, resume=resume,
                  console=stages.console)
 
-    config = {"base": stages.fp("vae-fcp"), "mode": mode, "epochs": cfg.finetune_epochs, "seed": cfg.seed}
-    return stages.run(f"vae-fcp-{mode}", out / "vae" / f"fcp-{mode}", config, build)
+    config = {"base": stages.fp(f"vae-{base}"), "mode": mode, "epochs": cfg.finetune_epochs, "seed": cfg.seed}
+    return stages.run(f"vae-{base}-{mode}", out / "vae" / f"{base}-{mode}", config, build)
+
+
+def _coverage_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, vae_dir: Path, pop_dir: Path,
+                    has_human: bool) -> dict:
+    from gamma_coop.data import human
+    from gamma_coop.evaluation.coverage import measure_coverage
+    from gamma_coop.generative.vae import load_vae
+    from gamma_coop.partners.population import load_population
+    path = out / "coverage" / f"{source}.json"
+
+    def build(path, resume):
+        humans = human.human_trajectories("test", cfg.layout) if has_human else None
+        result = measure_coverage(load_vae(vae_dir), load_population(pop_dir), humans,
+                                  episodes=cfg.coverage_episodes, seed=cfg.seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, json.dumps(result).encode())
+
+    config = {"vae": stages.fp(f"vae-{source}"), "population": stages.fp(f"population-{source}"),
+              "humans": "human:test" if has_human else None, "episodes": cfg.coverage_episodes, "seed": cfg.seed}
+    stages.run(f"coverage-{source}", path, config, build, resumable=False)
+    return json.loads(path.read_text())
 
 
 def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec: Method, pop_dirs: dict,
-                      bc_dirs: dict, vae_dirs: dict) -> Path:
+                      bc_dirs: dict, vae_dirs: dict, vae_stages: dict, base: str) -> Path:
     from gamma_coop.cooperator.train import CooperatorJob, train_cooperator
     ppo = cooperator_config(cfg.preset, cfg.layout)
     if cfg.cooperator_steps is not None:
         ppo = dataclasses.replace(ppo, total_steps=cfg.cooperator_steps)
     kind, which = spec.source
-    upstream = {"population": f"population-{which}", "bc": "bc-train", "vae": f"vae-{which}"}[kind]
+    upstream = {"population": f"population-{which}", "bc": "bc-train", "vae": vae_stages.get(which)}[kind]
     if kind == "population":
         source = PartnerSource("population", str(pop_dirs[which]))
     elif kind == "bc":
         source = PartnerSource("population", str(bc_dirs["train"]))
     else:
-        source = PartnerSource("vae", str(vae_dirs[which]), "human" if vae_origin(which)[1] else "prior")
+        source = PartnerSource("vae", str(vae_dirs[which]), "human" if which.startswith("ha-") else "prior")
     job = CooperatorJob(name, cfg.layout, source, ppo, seeds=cfg.seeds, seed=cfg.seed,
                         warmup_steps=(cfg.warmup_steps if cfg.warmup_steps is not None else ppo.total_steps // 5)
                         if kind == "bc" else 0,
@@ -357,14 +426,15 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
                    bc_dirs: dict) -> dict:
     """The latent picture of the FCP VAE and a GIF of the best Cooperator (by its final score with the human
     proxy, or the held-out agents without one) with that partner."""
-    from gamma_coop.data import human, load_trajectories
+    from gamma_coop.data import human
     from gamma_coop.partners.rollout import Agent, episode_gif
-    from gamma_coop.generative.latent import latent_picture
+    from gamma_coop.generative.latent import latent_picture, selfplay_episodes
     from gamma_coop.generative.vae import load_vae
     from gamma_coop.overcooked import Overcooked
     from gamma_coop.partners.population import load_population
     partner = "bc_test" if "bc_test" in results["partners"] else "heldout"
-    best = max(results["methods"], key=lambda m: np.mean(results["methods"][m]["final"][partner]))
+    judged = [m for m, r in results["methods"].items() if not (partner == results["proxy"] and r["exploits_proxy"])]
+    best = max(judged or results["methods"], key=lambda m: np.mean(results["methods"][m]["final"][partner]))
     best_seed = int(np.argmax(results["methods"][best]["final"][partner]))
     figures = out / "figures"
 
@@ -373,13 +443,17 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
         if "fcp" in vae_dirs:
             vae = load_vae(vae_dirs["fcp"])
             partners = [(vae, "prior")]
-            humans = {}
+            groups = {}
             if bc_dirs:
-                humans = {f"human:{s}": human.human_trajectories(s, cfg.layout) for s in ("train", "test")}
-            if "fcp-dft" in vae_dirs:  # the human-biased partners: the fine-tuned decoder, z ~ N(z_bar, I)
-                partners.append((load_vae(vae_dirs["fcp-dft"]), "human"))
-            latent_picture(vae, load_trajectories(out / "data" / "fcp" / "trajectories.npz"), humans,
-                           load_population(fcp_dir), partners, path / "latent.png", seed=cfg.seed)
+                groups = {f"human:{s}": human.human_trajectories(s, cfg.layout) for s in ("train", "test")}
+                groups["BC proxy (bc_test) self-play"] = selfplay_episodes(load_population(bc_dirs["test"]), "all",
+                                                                           40, cfg.seed)
+            if results.get("human_adaptation_base") == "fcp" and "ha-dft" in vae_dirs:
+                # the human-biased partners: the fine-tuned decoder, z ~ N(z_bar, I)
+                partners.append((load_vae(vae_dirs["ha-dft"]), "human"))
+            population = load_population(fcp_dir)
+            latent_picture(vae, selfplay_episodes(population, "train", 8, cfg.seed), groups, population, partners,
+                           path / "latent.png", seed=cfg.seed)
         coop = load_population(Path(results["methods"][best]["path"]))
         other_dir, which = (bc_dirs["test"], "all") if partner == "bc_test" else (fcp_dir, "heldout")
         env = Overcooked(coop.layout, coop.dynamics, horizon=coop.horizon)

@@ -10,7 +10,8 @@ and park them on counters, never serving one in 4M steps, while the lossless gri
 quick net reads the lossless grid instead.
 Paper: CNN [32, 64, 32] + 64 + GRU 64 (ReLU), 200 envs x 400 steps, 15 epochs, lr 5e-4 (the appendix table);
 population members are feed-forward (the official code's self-play agents use a CNN without a GRU).
-VAE: quick = MLP torso (on the encoding the layout's quick policies read), 128-unit GRU, latent 16, 40 epochs;
+VAE: quick = MLP torso (on the encoding the layout's quick policies read), 128-unit GRU (64 in `gamma run`),
+latent 16, 40 epochs (24 in `gamma run`);
 paper = the appendix's CNN [32, 64, 32] + 3 x 256 + GRU 256, latent 16, 500 epochs, lr 5e-4.
 Population sizes and `gamma run`'s sizes (datasets, epochs, evaluation episodes) are at the end.
 """
@@ -95,10 +96,11 @@ def vae_config(preset: str = "quick", layout: str = "cramped_room", width: Optio
 
 MEP_ENTROPY_ALPHA = 0.01  # MEP's population-entropy bonus weight (the paper's)
 
-# Populations: FCP seeds (the last `heldout` of them are evaluation partners), MEP members, CoMeDi conventions.
+# Populations: runs per method, the last `*_heldout` of them kept out of training as evaluation partners (FCP seeds,
+# MEP members, CoMeDi conventions); FCP and MEP keep init / mid / final checkpoints of every training run.
 POPULATION_SIZES = {
-    "quick": dict(fcp_seeds=4, heldout=1, mep_members=4, comedi_conventions=3),
-    "paper": dict(fcp_seeds=10, heldout=2, mep_members=8, comedi_conventions=8),
+    "quick": dict(fcp_seeds=4, heldout=1, mep_members=4, mep_heldout=1, comedi_conventions=4, comedi_heldout=1),
+    "paper": dict(fcp_seeds=10, heldout=2, mep_members=10, mep_heldout=2, comedi_conventions=10, comedi_heldout=2),
 }
 
 
@@ -107,11 +109,18 @@ def population_sizes(preset: str) -> dict:
     return dict(POPULATION_SIZES[preset])
 
 
-# `gamma run`'s sizes beside the populations' (None: the network presets' own value).
+def kl_target(layout: str, population: str) -> float:
+    """The KL target of the VAE of a population's data (the paper's appendix): 7 for forced_coordination's
+    CoMeDi population, 32 otherwise."""
+    return 7 if (layout, population) == ("forced_coordination", "comedi") else 32
+
+
+# `gamma run`'s sizes beside the populations' (None: the network presets' own value). The quick VAE: 2,000
+# episodes among the training members (plus a quarter among the held-out ones), 24 epochs.
 RUN_SIZES = {
-    "quick": dict(seeds=3, population_steps=1_000_000, dataset_episodes=200, vae_epochs=12, vae_width=64,
+    "quick": dict(seeds=3, population_steps=1_000_000, dataset_episodes=2000, vae_epochs=24, vae_width=64,
                   finetune_epochs=15, eval_episodes=48, curve_points=6),
-    "paper": dict(seeds=5, population_steps=None, dataset_episodes=2000, vae_epochs=None, vae_width=None,
+    "paper": dict(seeds=5, population_steps=None, dataset_episodes=100_000, vae_epochs=None, vae_width=None,
                   finetune_epochs=30, eval_episodes=100, curve_points=20),
 }
 

@@ -23,7 +23,10 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
             cooperator_steps: Optional[int] = typer.Option(None, min=1, help="env steps per Cooperator"),
             population_steps: Optional[int] = typer.Option(None, min=1, help="env steps per self-play run"),
             vae_epochs: Optional[int] = typer.Option(None, min=1, help="VAE epochs"),
-            mep_prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling")):
+            mep_prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling"),
+            ha_base: Optional[str] = typer.Option(None, help="the VAE GAMMA-HA fine-tunes: fcp | mep (default: mep "
+                                                  "when the run trains MEP, as the official scripts, else fcp)"),
+            coverage: bool = typer.Option(True, help="measure the VAEs' novelty against held-out partners")):
     """The whole experiment on one layout: populations -> datasets -> VAE -> human fine-tuning -> Cooperators ->
     evaluation vs the human proxy and held-out agents -> OUT/report/report.html. Finished stages are kept."""
     from gamma_coop.artifacts import CheckpointError
@@ -36,7 +39,8 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
     try:
         cfg = RunConfig.for_preset(preset, layout=layout, methods=chosen, seeds=seeds, seed=seed,
                                    cooperator_steps=cooperator_steps, population_steps=population_steps,
-                                   vae_epochs=vae_epochs, mep_prioritised=mep_prioritised or None)
+                                   vae_epochs=vae_epochs, mep_prioritised=mep_prioritised or None, ha_base=ha_base,
+                                   coverage=coverage)
         results, report = run_experiment(cfg, out, resume=resume, console=err_console)
     except (PipelineError, CheckpointError, ValueError, FileNotFoundError) as err:
         fail(str(err))

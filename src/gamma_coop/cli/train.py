@@ -44,7 +44,7 @@ def _population(method: str, layout: str, preset: str, seed: int, out: Path, res
     from gamma_coop.presets import selfplay_config
     check_preset(preset)
     game(layout)
-    checkpoints = ("init", "mid", "final") if method == "fcp" else ("final",)
+    checkpoints = ("init", "mid", "final") if method in ("fcp", "mep") else ("final",)
     job = PopulationJob(method, layout, selfplay_config(preset, layout, steps), seed, runs, heldout, checkpoints,
                         entropy_alpha=alpha)
     _train(train_population, job, out, resume)
@@ -79,14 +79,18 @@ def train_fcp(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
 
 @app.command("mep")
 def train_mep(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
-              members: Optional[int] = typer.Option(None, min=2, help="members (default: 4 quick, 8 paper)"),
+              members: Optional[int] = typer.Option(None, min=2, help="members (default: 4 quick, 10 paper)"),
+              heldout: Optional[int] = typer.Option(None, min=0, help="members held out as evaluation partners "
+                                                    "(default: 1 quick, 2 paper)"),
               alpha: Optional[float] = typer.Option(None, min=0.0, help="population-entropy bonus weight "
                                                     "(default: the paper's 0.01)"),
               steps: Optional[int] = STEPS, out: Path = typer.Option(Path("runs/mep"), help="output directory"),
               resume: bool = RESUME):
-    """MEP stage 1: members trained together with the population-entropy bonus."""
+    """MEP stage 1: members trained together with the population-entropy bonus, each kept at init / mid / final;
+    some members held out for evaluation."""
     from gamma_coop.presets import MEP_ENTROPY_ALPHA
-    _population("mep", layout, preset, seed, out, resume, members or _size(preset, "mep_members"), 0, steps,
+    _population("mep", layout, preset, seed, out, resume, members or _size(preset, "mep_members"),
+                heldout if heldout is not None else _size(preset, "mep_heldout"), steps,
                 MEP_ENTROPY_ALPHA if alpha is None else alpha)
 
 
@@ -94,7 +98,9 @@ def train_mep(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
 def train_comedi_cmd(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
                      out: Path = typer.Option(Path("runs/comedi"), help="output directory"), resume: bool = RESUME,
                      conventions: Optional[int] = typer.Option(None, min=1,
-                                                               help="conventions (default: 3 quick, 8 paper)"),
+                                                               help="conventions (default: 4 quick, 10 paper)"),
+                     heldout: Optional[int] = typer.Option(None, min=0, help="the last conventions, held out as "
+                                                           "evaluation partners (default: 1 quick, 2 paper)"),
                      steps: Optional[int] = typer.Option(None, min=1, help="env steps per convention"),
                      xp_weight: float = typer.Option(0.25, help="weight of the cross-play minimisation"),
                      mp_weight: float = typer.Option(1.0, help="weight of the mixed-play term")):
@@ -104,7 +110,8 @@ def train_comedi_cmd(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEE
     check_preset(preset)
     game(layout)
     job = ComediJob(layout, comedi_config(preset, layout, steps), seed,
-                    conventions or _size(preset, "comedi_conventions"), xp_weight, mp_weight)
+                    conventions or _size(preset, "comedi_conventions"),
+                    heldout if heldout is not None else _size(preset, "comedi_heldout"), xp_weight, mp_weight)
     _train(train_comedi, job, out, resume)
 
 

@@ -133,3 +133,36 @@ def _save(fig, path: Path) -> Path:
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
+
+
+def vae_kl_curves(vaes: dict, path: Path) -> Path:
+    """Per VAE: validation KL (and beta, on a log axis) against epochs, with the KL target and the band the
+    selection should land in (0.7 - 1.0 x the target); the served epoch marked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(vaes), figsize=(4.2 * len(vaes), 3.2), dpi=120, squeeze=False)
+    for ax, (name, v) in zip(axes[0], vaes.items()):
+        epochs = [c["epoch"] for c in v["curve"]]
+        ax.plot(epochs, [c["val_kl"] for c in v["curve"]], color="C0", label="validation KL")
+        target = v["kl_target"]
+        if np.isfinite(target):
+            ax.axhline(target, color="C3", ls="--", lw=1, label=f"target {target:g}")
+            ax.axhspan(0.7 * target, target, color="C3", alpha=0.08)
+        served = v["served"].get("epoch")
+        if served is not None:
+            ax.plot([served], [v["served"]["kl"]], "o", color="C3", label=f"served (epoch {served})")
+        ax.set_xlabel("epoch")
+        ax.set_ylabel("nats per chunk")
+        ax.set_title(f"VAE {name}", fontsize=9)
+        twin = ax.twinx()
+        twin.plot(epochs, [c["beta"] for c in v["curve"]], color="C2", lw=1, alpha=0.7)
+        twin.set_yscale("log")
+        twin.set_ylabel("beta", color="C2")
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 
 from gamma_coop.evaluation import plots
-from gamma_coop.evaluation.stats import ALPHA, comparisons, results_table
+from gamma_coop.evaluation.stats import ALPHA, comparisons, exploits_proxy, results_table
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
@@ -62,7 +62,8 @@ def write_report(results: dict, out: Path) -> Path:
     """Write report.html (self-contained), report.md and the PNG figures (out/figures/); returns report.html."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    blocks = _title_blocks(results) + _table_blocks(results) + _figure_blocks(results, out) + _timing_blocks(results)
+    blocks = (_title_blocks(results) + _table_blocks(results) + _vae_blocks(results, out)
+              + _figure_blocks(results, out) + _timing_blocks(results))
     (out / "report.md").write_text(_markdown(blocks, out), encoding="utf-8")
     path = out / "report.html"
     path.write_text(_html(_title(results), blocks), encoding="utf-8")
@@ -90,7 +91,9 @@ def _table_blocks(results: dict) -> list[Block]:
         Heading(2, "Results"),
         Paragraph("Final return per method (each seed's last checkpoint, mean over many episodes in both seats): "
                   "mean ± standard error over seeds; normalised by the best method for that partner; "
-                  "the best per column in bold."),
+                  "the best per column in bold. Methods trained against a model of the human data (PPO-BC, "
+                  "PPO-BC+GAMMA) are marked 'exploitable' with the human proxy: as in the paper, they are not "
+                  "judged on it (no bold, no hypothesis), only against the held-out agents."),
         _results_table(results),
         Heading(2, "Significance"),
         Paragraph(f"One-sided Welch t-tests of H1: mean(a) > mean(b) over seeds, Holm-Bonferroni correction over "
@@ -108,7 +111,13 @@ def _results_table(results: dict) -> Table:
     headers = ["method", "family", "n seeds"]
     for partner in results["partners"]:
         headers += [f"vs {partner}", f"normalised ({partner})"]
-    best = {partner: max((r.scores[partner].mean for r in rows if not math.isnan(r.scores[partner].mean)),
+    proxy = results.get("proxy")
+
+    def exploits(method: str, partner: str) -> bool:
+        return partner == proxy and exploits_proxy(results, method)
+
+    best = {partner: max((r.scores[partner].mean for r in rows
+                          if not math.isnan(r.scores[partner].mean) and not exploits(r.method, partner)),
                          default=math.nan) for partner in results["partners"]}
     cells = []
     for row in rows:
@@ -117,8 +126,9 @@ def _results_table(results: dict) -> Table:
                  else ", ".join(f"{partner} {n}" for partner, n in counts.items()))
         line = [Cell(row.method), Cell(row.family), Cell(seeds)]
         for partner, s in row.scores.items():
-            bold = s.mean == best[partner]
-            line += [Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}", bold),
+            marked = exploits(row.method, partner)
+            bold = s.mean == best[partner] and not marked
+            line += [Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}" + (" (exploitable)" if marked else ""), bold),
                      Cell(f"{_num(s.normalised, '.2f')} ± {_num(s.normalised_se, '.2f')}", bold)]
         cells.append(line)
     return Table(headers, cells)
@@ -131,6 +141,59 @@ def _significance_table(results: dict, partner: str) -> Table:
         rows.append([Cell(f"{c.a} > {c.b}"), Cell(_num(c.difference, "+.1f")), Cell(_num(c.t, ".2f")),
                      Cell(_num(c.p, ".3g")), Cell(_num(c.p_holm, ".3g")), Cell(verdict, c.significant)])
     return Table(["hypothesis", "difference", "t", "p", "p (Holm)", "significant"], rows)
+
+
+def _vae_blocks(results: dict, out: Path) -> list[Block]:
+    """The served VAEs' KL against their targets, the KL curves, and the novelty measures."""
+    vaes = results.get("vaes") or {}
+    if not vaes:
+        return []
+    rows = []
+    for name, v in vaes.items():
+        served, target = v["served"], v["kl_target"]
+        ratio = served["kl"] / target if math.isfinite(target) else math.nan
+        rows.append([Cell(name), Cell(str(v["trajectories"])), Cell(str(v["epochs"])), Cell(f"{target:g}"),
+                     Cell(str(served["epoch"])), Cell(f"{served['kl']:.1f}"), Cell(_num(ratio, ".2f"),
+                                                                                   0.7 <= ratio <= 1.0),
+                     Cell(f"{v['max_val_kl']:.1f}"), Cell(f"{served['ll']:.3f}"), Cell(f"{v['wall_s']:.0f}")])
+    blocks: list[Block] = [
+        Heading(2, "Generative models"),
+        Paragraph("The model each VAE serves: the epoch with the best validation log-likelihood among those whose "
+                  "validation KL (nats per 100-step chunk) is under the target; in bold when its KL lies within "
+                  "0.7-1.0 x the target. Fine-tuned models (DFT) keep the base model's encoder, so no target applies."),
+        Table(["VAE", "trajectories", "epochs", "KL target", "served epoch", "served KL", "KL / target",
+               "highest KL", "val log-lik / step", "train s"], rows),
+        Figure("Validation KL and beta per epoch", plots.vae_kl_curves(vaes, out / "figures" / "vae_kl.png"))]
+    coverage = results.get("coverage") or {}
+    if coverage:
+        blocks += [Heading(2, "Novelty: coverage of partners the VAE never saw"),
+                   Paragraph(f"Reference sets H: held-out members with the training members, and the 2019 human "
+                             f"test trials where they exist. G_vae: VAE partners (z ~ N(0, I) per episode) with the "
+                             f"training members; G_pop: training members with each other. Chunks of 100 steps; "
+                             f"descriptors: event rates (standardised), and the encoder's posterior mean; k = "
+                             f"{next(iter(coverage.values()))['k']} nearest neighbours; likelihood of H per step "
+                             f"(VAE: importance-weighted, K = {next(iter(coverage.values()))['iw_samples']}; "
+                             f"population: the mixture of its training members). The claim holds where G_vae has "
+                             f"higher recall and likelihood than G_pop, precision >= 0.8 x G_pop's and a return "
+                             f"within 10%.")]
+        for source, c in coverage.items():
+            rows = []
+            for ref, row in c["references"].items():
+                for g in ("G_vae", "G_pop"):
+                    ev, lat = row["events"][g], row["latent"][g]
+                    holds = c["verdict"][ref]
+                    verdict = ("yes" if holds["holds"] else "no: " + ", ".join(
+                        k for k, ok in holds.items() if k != "holds" and not ok)) if g == "G_vae" else ""
+                    rows.append([Cell(f"{ref} ({c['chunks'][ref]})"), Cell(g), Cell(f"{ev['recall']:.3f}"),
+                                 Cell(f"{ev['precision']:.3f}"), Cell(f"{ev['nn_distance']:.2f}"),
+                                 Cell(f"{lat['recall']:.3f}"), Cell(f"{lat['precision']:.3f}"),
+                                 Cell(f"{row['log_likelihood'][g]:.3f}"), Cell(f"{c['return'][g]:.1f}"),
+                                 Cell(verdict, holds["holds"] and g == "G_vae")])
+            blocks += [Heading(3, f"VAE {source}"),
+                       Table(["H (chunks)", "set", "recall", "precision", "NN distance", "recall (latent)",
+                              "precision (latent)", "log-lik of H / step", "return with members", "claim holds"],
+                             rows)]
+    return blocks
 
 
 def _figure_blocks(results: dict, out: Path) -> list[Block]:

@@ -84,15 +84,23 @@ def holm(p_values) -> np.ndarray:
     return adjusted
 
 
-def hypotheses(results: dict) -> list[tuple[str, str]]:
+def hypotheses(results: dict, partner: str | None = None) -> list[tuple[str, str]]:
     """The paper's hypotheses (a > b) among the methods present, in display order: (X+GAMMA, X) for every
-    "gamma" method whose base is present, then (GAMMA-HA, B) for every "gamma-ha" method and "baseline" B."""
+    "gamma" method whose base is present, then (GAMMA-HA, B) for every "gamma-ha" method and "baseline" B.
+    With the human proxy as `partner`, none that involves a method trained against a model of the human data
+    (`exploits_proxy`: PPO-BC, PPO-BC+GAMMA), as the paper does not judge those on the proxy."""
     methods = results["methods"]
     pairs = [(name, m["base"]) for name, m in methods.items()
              if m.get("family") == "gamma" and m.get("base") in methods]
     baselines = [name for name, m in methods.items() if m.get("family") == "baseline"]
     pairs += [(name, b) for name, m in methods.items() if m.get("family") == "gamma-ha" for b in baselines]
+    if partner is not None and partner == results.get("proxy"):
+        pairs = [(a, b) for a, b in pairs if not (exploits_proxy(results, a) or exploits_proxy(results, b))]
     return pairs
+
+
+def exploits_proxy(results: dict, method: str) -> bool:
+    return bool(results["methods"][method].get("exploits_proxy"))
 
 
 def final_values(results: dict, method: str, partner: str) -> np.ndarray:
@@ -103,7 +111,7 @@ def final_values(results: dict, method: str, partner: str) -> np.ndarray:
 def comparisons(results: dict, partner: str) -> list[Comparison]:
     """Welch tests of `hypotheses(results)` with `partner`, Holm-corrected over these hypotheses."""
     tests = []
-    for a, b in hypotheses(results):
+    for a, b in hypotheses(results, partner):
         x, y = final_values(results, a, partner), final_values(results, b, partner)
         tests.append((a, b, _mean(x) - _mean(y), *welch_greater(x, y)))
     adjusted = holm([p for *_, p in tests])
@@ -112,10 +120,13 @@ def comparisons(results: dict, partner: str) -> list[Comparison]:
 
 
 def normalised(results: dict, partner: str) -> dict[str, tuple[float, float]]:
-    """Each method's (mean, SE) over seeds divided by the best method's mean with `partner`, as the paper
-    normalises by the best method of each layout. All nan when no method has a positive mean."""
+    """Each method's (mean, SE) over seeds divided by the best method's mean with `partner` (with the human
+    proxy, the best of those judged on it), as the paper normalises by the best method of each layout. All nan
+    when no method has a positive mean."""
     raw = {name: _mean_se(final_values(results, name, partner)) for name in results["methods"]}
-    best = max((mean for mean, _ in raw.values() if not np.isnan(mean)), default=float("nan"))
+    judged = [mean for name, (mean, _) in raw.items() if not np.isnan(mean)
+              and not (partner == results.get("proxy") and exploits_proxy(results, name))]
+    best = max(judged, default=float("nan"))
     scale = 1.0 / best if best > 0 else float("nan")
     return {name: (mean * scale, se * scale) for name, (mean, se) in raw.items()}
 

@@ -57,6 +57,22 @@ def plot_latents(xy: np.ndarray, groups: list[str], path: Path, title: str) -> P
     return path
 
 
+def selfplay_episodes(population, which: str = "train", episodes: int = 4, seed: int = 0) -> list:
+    """`episodes` self-play episodes of every chosen member (the member in both seats): the paper's Figure 1
+    draws a population as encoder means of its members' self-play."""
+    import jax
+
+    from gamma_coop.overcooked import Overcooked
+    from gamma_coop.partners.rollout import Agent
+    from gamma_coop.populations.dataset import played_trajectories
+    env = Overcooked(population.layout, population.dynamics, horizon=population.horizon)
+    agent = Agent(*population.partner(which))
+    ids = np.repeat(np.arange(agent.partner.num_identities), episodes)
+    names = [population.members[i].id for i in population.indices(which)]
+    return played_trajectories(env, agent, agent, np.stack([ids, ids], 1), jax.random.PRNGKey(seed),
+                               lambda row: {"members": [names[row[0]], names[row[1]]]})
+
+
 def latent_picture(vae: VAE, population_trajectories: list, humans: dict, population, partners, out: Path, *,
                    per_source: int = 40, seed: int = 0) -> tuple[Path, list[str]]:
     """The Figure-1 PNG: encoder means (of `vae`'s encoder) of chunks of the population's members (labelled by

@@ -41,6 +41,7 @@ class ComediJob:
     ppo: PPOConfig                      # per convention (`gamma_coop.presets.comedi_config`)
     seed: int = 0
     conventions: int = 4
+    heldout: int = 0                    # the last conventions, kept out of training pools as evaluation partners
     xp_weight: float = 0.25
     mp_weight: float = 1.0
     choose_every: int = 5               # calls between re-choosing pi_best
@@ -88,7 +89,8 @@ def train_comedi(job: ComediJob, out: Path, resume: bool = False,
         finals.append(params)
         sp = selfplay_returns(env, Agent(policy_partner(trainer.cfg.net, 1), jax.tree.map(lambda x: x[None], params)),
                               1, EVAL_EPISODES, jax.random.PRNGKey(job.seed + 104729 + k))[0]
-        members.append(Member(f"c{k}", k, "final", int(meta["env_steps"]), float(sp)))
+        members.append(Member(f"c{k}", k, "final", int(meta["env_steps"]), float(sp),
+                              heldout=k >= job.conventions - job.heldout))
     stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *finals)
     save_population(out, method="comedi", layout=job.layout, dynamics=env.dynamics, horizon=env.horizon,
                     net=trainer.cfg.net, members=members, params=stacked, config=job.to_dict())
