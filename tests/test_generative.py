@@ -160,6 +160,9 @@ def test_kl_target_selection_by_hand():
     val_ll = [-1.5, -1.2, -1.0, -1.1, -0.9]
     val_kl = [50.0, 40.0, 30.0, 20.0, 35.0]
     assert select_epochs(val_ll, val_kl, (10, 22, 32, 46, 100)) == [None, 3, 2, 4, 4]
+    # an epoch far under a target with a better likelihood is served only where no epoch lies in 0.7 - 1 x it
+    val_ll, val_kl = val_ll + [-0.8], val_kl + [5.0]
+    assert select_epochs(val_ll, val_kl, (10, 22, 32, 46, 100)) == [5, 3, 2, 4, 5]
 
 
 def test_vae_trains_selects_resumes_and_serves_a_partner(env, dataset, tmp_path):

@@ -76,3 +76,40 @@ def test_comedi_picks_the_convention_best_over_both_seats():
     as_seat1 = np.repeat([0.0, 20.0, 40.0], episodes)   # seat 1 alone convention 2; together: 2 (70 > 50 > 30)
     assert best_partner(as_seat0, as_seat1, 3) == 2
     assert best_partner(as_seat0, np.zeros(12), 3) == 0
+
+
+def _controlled(cfg: VAETrainConfig, plant, epochs: int) -> tuple[list[float], list[float]]:
+    """beta and KL per epoch when the validation KL responds to beta as plant(beta)."""
+    betas, kls = [], []
+    for epoch in range(epochs):
+        betas.append(cfg.beta(epoch, tuple(kls), tuple(betas)))
+        kls.append(plant(betas[-1]))
+    return betas, kls
+
+
+def test_the_kl_schedule_steers_validation_kl_into_its_band_and_back():
+    cfg = VAETrainConfig(epochs=40, kl_target=32, warmup_epochs=3)
+    betas, kls = _controlled(cfg, lambda b: 60 / (1 + 30 * b), 20)  # KL 46 at beta 0.01: above the target
+    assert betas[:3] == [0.01] * 3 and max(betas) > 0.02               # warm-up, then beta rises
+    assert all(0.75 * 32 <= kl <= 0.95 * 32 for kl in kls[-8:])         # ... and is held where KL sits in the band
+    assert len(set(betas[-8:])) == 1
+    # a latent that cannot carry the target: beta falls back to its start and stays there
+    betas, kls = _controlled(cfg, lambda b: 10 / (1 + b), 20)
+    assert betas[-1] == cfg.beta_start
+    # beta never leaves [beta_start, beta_end], even for a KL that no beta brings down
+    betas, _ = _controlled(cfg, lambda b: 100.0, 30)
+    assert betas[-1] == cfg.beta_end and min(betas) == cfg.beta_start
+    # the linear schedule ignores the KL
+    linear = VAETrainConfig(epochs=5, beta_schedule="linear", beta_start=0.0, beta_end=2.0)
+    assert [linear.beta(e, (99.0,) * e, (1.0,) * e) for e in range(5)] == [0.0, 0.5, 1.0, 1.5, 2.0]
+
+
+def test_training_on_a_toy_serves_a_model_at_its_kl_target(sequences, tmp_path):
+    """Random actions are all the latent can encode: at beta 0.01 the KL rises far above a target of 3, and the
+    schedule must bring the served model's KL into 0.7 - 1.0 x the target."""
+    cfg = VAETrainConfig(net=VAEConfig(torso="mlp", obs="featurized", hidden=(16,), cond=8, gru=16, latent=4),
+                         epochs=20, batch=8, chunk=50, lr=1e-3, kl_targets=(3, 150), kl_target=3, warmup_epochs=2)
+    vae = train_vae(sequences, cfg, tmp_path / "vae", source="test")
+    history = [row for row in vae.manifest["selection"] if row["kl_target"] == 3][0]
+    assert 0.7 * 3 <= vae.manifest["served"]["kl"] <= 3, vae.manifest["served"]
+    assert history["epoch"] >= cfg.warmup_epochs

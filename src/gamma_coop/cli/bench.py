@@ -180,3 +180,44 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
                       f"{r.env_steps_per_s:,.0f}", f"{r.ratio:.2g}", f"{r.compile_s:.1f}")
     console.print(table)
     write_json(json_out, [{**dataclasses.asdict(r), "ratio": r.ratio, "backend": backend} for r in records])
+
+
+@app.command("vae")
+def bench_vae_cmd(layout: str = typer.Option("cramped_room", help="layout"),
+                  presets: str = typer.Option("quick,paper", help="VAEs to time: quick (gamma run's), paper"),
+                  repeats: int = typer.Option(3, min=1, help="timed runs; the best is reported"),
+                  calls: int = typer.Option(4, min=1, help="training steps per timed run"),
+                  json_out: Optional[Path] = JSON_OUT):
+    """VAE training throughput (ELBO forward + backward + AdamW, player-steps/s) and the FLOPs it attains, beside
+    a large matmul on the same CPU, and beside the per-step-scan network and replayed windows."""
+    import jax
+
+    from gamma_coop.benchmarks.vae_speed import bench_vae, matmul_reach, random_play
+    from gamma_coop.presets import PRESETS, run_sizes, vae_config
+    preset_list = [s for s in presets.split(",") if s]
+    if set(preset_list) - set(PRESETS):
+        fail(f"--presets from {', '.join(PRESETS)}")
+    game(layout, None)
+    seqs = random_play(layout)
+    records = [matmul_reach(repeats)]
+    epoch_steps = {}
+    from gamma_coop.progress import track
+    with track("VAE training speed", len(preset_list), "VAEs", console=err_console) as update:
+        for preset in preset_list:
+            cfg = vae_config(preset, layout, run_sizes(preset)["vae_width"])
+            sizes = run_sizes(preset)
+            # one epoch: the training share of the dataset, both players of every trajectory, 400 steps each
+            epoch_steps[preset] = (1 - cfg.val_fraction) * sizes["dataset_episodes"] * 2 * 400
+            records += bench_vae(preset, cfg, layout, seqs, repeats=repeats, calls=calls)
+            update(f"{preset}: {records[-3].player_steps_per_s:,.0f} player-steps/s")
+    reach = records[0].gflops
+    table = Table("VAE", "variant", "batch x chunk", "player-steps/s", "MFLOP / player-step", "GFLOP/s",
+                  "share of the matmul reach", "one epoch of gamma run's data", "compile s",
+                  title=f"VAE training on {layout} ({jax.default_backend()}); matmul reach {reach:.0f} GFLOP/s")
+    for r in records[1:]:
+        epoch = epoch_steps[r.preset] / r.player_steps_per_s
+        table.add_row(r.preset, r.variant, f"{r.batch} x 100", f"{r.player_steps_per_s:,.0f}",
+                      f"{r.mflop_per_player_step:.2f}", f"{r.gflops:.1f}", f"{r.gflops / reach:.0%}",
+                      f"{epoch:,.0f} s", f"{r.compile_s:.1f}")
+    console.print(table)
+    write_json(json_out, [dataclasses.asdict(r) for r in records])

@@ -7,7 +7,8 @@ every epoch) from one player of a trajectory:
 
 (one-sample reparameterised estimate; the loss is -ELBO summed over a batch and divided by its number of steps).
 After every epoch the validation log-likelihood and KL are measured, and for each target in `kl_targets` the model
-with the best validation log-likelihood among the epochs whose validation KL is under the target is kept.
+with the best validation log-likelihood among the epochs whose validation KL lies in [0.7 x target, target) is
+kept (among those under the target when none does).
 `kl_target` (32 by default, 7 for forced_coordination with CoMeDi, as in the paper) names the model the artifact
 serves. That selection means something only if validation KL comes down to the target while the model is good,
 so beta follows one of two schedules:
@@ -17,7 +18,8 @@ so beta follows one of two schedules:
   `beta_step`, towards holding validation KL inside `kl_band` x the target: up while KL is above the band, down
   while below, kept while inside, always within [beta_start, beta_end]. The paper's schedule is linear in epochs
   "to control a target value for the KL"; geometric steps reach the needed beta, which can be anywhere in
-  0.01 .. 1, in a few epochs, and the band holds KL at the target for the rest of training;
+  0.01 .. 1, in a few epochs. KL answers beta with a lag of an epoch or two, so it can overshoot the band; the
+  selection's band (above) is what makes the served model one whose KL is near its target;
 * "linear": beta_start -> beta_end linearly over the epochs (fine-tuning: DFT at a constant beta, FFT 0.01 -> 2).
 
 Fine-tuning (GAMMA-HA) reuses the same loop: `train="decoder"` freezes the encoder (DFT); `train="all"` is FFT.
@@ -47,6 +49,7 @@ from gamma_coop.progress import track
 from gamma_coop.training import ResumableRun
 
 VAE_FORMAT = "gamma-vae-v2"  # v2: the GRU written out (sequences hoist its input half), new parameter names
+KL_BAND = 0.7  # a served model's validation KL should lie in [KL_BAND x target, target)
 KL_TARGETS = (1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100, 150)
 MODELS = "models.npz"
 
@@ -137,23 +140,40 @@ def loss_fn(cfg: VAEConfig, params, obs, actions, mask, key, beta):
     return (-recon.sum() + beta * kl.sum()) / steps, (recon.sum() / steps, kl.mean())
 
 
-def select_epochs(val_ll, val_kl, targets) -> list[Optional[int]]:
-    """For each KL target, the epoch with the best validation log-likelihood among those whose validation KL
-    is under the target (None when no epoch is)."""
+def select_epochs(val_ll, val_kl, targets, band: float = KL_BAND) -> list[Optional[int]]:
+    """For each KL target t, the epoch with the best validation log-likelihood among those whose validation KL
+    lies in [band x t, t); when none does, among those under t (None when no epoch is under t). A lower KL can
+    score a better likelihood (a latent the decoder barely uses generalises as well), so the band is what keeps
+    the served model at the information its target asks for."""
     val_ll, val_kl = np.asarray(val_ll, float), np.asarray(val_kl, float)
     out = []
     for target in targets:
-        ok = np.flatnonzero(val_kl < target)
+        near = np.flatnonzero((val_kl < target) & (val_kl >= band * target))
+        ok = near if len(near) else np.flatnonzero(val_kl < target)
         out.append(int(ok[np.argmax(val_ll[ok])]) if len(ok) else None)
     return out
 
 
-def _optimizer(cfg: VAETrainConfig):
+def optimizer(cfg: VAETrainConfig):
     opt = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adamw(cfg.lr, weight_decay=cfg.weight_decay))
     if cfg.train == "all":
         return opt
     return optax.multi_transform({"train": opt, "frozen": optax.set_to_zero()},
                                  {"encoder": "frozen", "decoder": "train"})
+
+
+def make_train_step(net: VAEConfig, opt: optax.GradientTransformation):
+    """One jitted ELBO step: ((params, opt_state), (obs, actions, mask), key, beta) -> (new state, (loss, ll, kl))
+    (`gamma bench vae` times this function)."""
+    @jax.jit
+    def train_step(state_pv, batch, key, beta):
+        params, opt_state = state_pv
+        obs, actions, mask = batch
+        (loss, (ll, kl)), grads = jax.value_and_grad(
+            lambda p: loss_fn(net, p, obs, actions, mask, key, beta), has_aux=True)(params)
+        updates, opt_state = opt.update(grads, opt_state, params)
+        return (optax.apply_updates(params, updates), opt_state), (loss, ll, kl)
+    return train_step
 
 
 def split_rows(n: int, val_fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -203,22 +223,14 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     key = jax.random.PRNGKey(cfg.seed)
     obs0 = example_obs(seqs.env.layout.name, cfg.net.obs)
     params = init_params if init_params is not None else init_vae(cfg.net, jax.random.fold_in(key, 1), obs0)
-    opt = _optimizer(cfg)
+    opt = optimizer(cfg)
     state = {"params": params, "opt_state": opt.init(params),
              "kept": [params] * len(cfg.kl_targets)}  # per target: the model selected so far
     run = ResumableRun(out, {"config": cfg.to_dict(), "data": seqs.fingerprint(source)}, resume=resume,
                        what="VAE run", counter="epoch")
     state, history, start = run.restore(state)
 
-    @jax.jit
-    def train_step(state_pv, batch, key, beta):
-        params, opt_state = state_pv
-        obs, actions, mask = batch
-        (loss, (ll, kl)), grads = jax.value_and_grad(
-            lambda p: loss_fn(cfg.net, p, obs, actions, mask, key, beta), has_aux=True)(params)
-        updates, opt_state = opt.update(grads, opt_state, params)
-        return (optax.apply_updates(params, updates), opt_state), (loss, ll, kl)
-
+    train_step = make_train_step(cfg.net, opt)
     t0 = time.perf_counter()
     with track("vae", cfg.epochs, "epochs", completed=start, console=console) as update:
         for epoch in range(start, cfg.epochs):
@@ -252,8 +264,8 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
                               f"(lowest {min(h['val_kl'] for h in history):.1f}); train longer or pick a larger "
                               f"kl_target; the per-epoch metrics are in {out / 'metrics.csv'}")
     served_kl = history[chosen[served]]["val_kl"]
-    if math.isfinite(cfg.kl_target) and served_kl < 0.7 * cfg.kl_target:
-        console.print(f"[yellow]VAE: the served model's validation KL is {served_kl:.1f}, under 0.7 x its target "
+    if math.isfinite(cfg.kl_target) and served_kl < KL_BAND * cfg.kl_target:
+        console.print(f"[yellow]VAE: the served model's validation KL is {served_kl:.1f}, under {KL_BAND} x its target "
                       f"{cfg.kl_target:g} (the highest KL of any epoch: {max(h['val_kl'] for h in history):.1f}); "
                       f"the data or the epochs do not let the latent carry that much[/]")
     kept = {target_key(t): state["kept"][i] for i, (t, c) in enumerate(zip(cfg.kl_targets, chosen)) if c is not None}
