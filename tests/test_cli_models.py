@@ -24,7 +24,7 @@ def test_collect_bc_vae_finetune_eval(tmp_path):
     assert r.exit_code == 0, r.output
     assert json.loads((tmp_path / "bc" / "manifest.json").read_text())["method"] == "bc"
     r = runner.invoke(app, ["train", "vae", "--data", str(data), "--epochs", "2", "--kl-target", "150",
-                            "--beta-end", "0.5", "--out", str(tmp_path / "vae")])
+                            "--beta-schedule", "linear", "--beta-end", "0.5", "--out", str(tmp_path / "vae")])
     assert r.exit_code == 0, r.output
     assert "KL target" in r.output
     betas = [line.split(",")[1] for line in (tmp_path / "vae" / "metrics.csv").read_text().splitlines()[1:]]

@@ -136,7 +136,7 @@ def test_zconditioned_cooperator_plays_as_a_partner_with_its_encoder_params_as_a
     assert partner is zcond_partner(trainer.net.cfg, 1, online_encoder(_tiny_vae().net))
     # an encoder whose estimate is far from the first one's, so the policy's inputs differ clearly
     other_encoder = jax.tree.map(lambda x: x, vae.params["encoder"])
-    other_encoder["params"]["Dense_0"]["bias"] = other_encoder["params"]["Dense_0"]["bias"] + 50.0
+    other_encoder["params"]["mean"]["bias"] = other_encoder["params"]["mean"]["bias"] + 50.0
 
     def actions(encoder_params):
         cooperator = Agent(partner, {"policy": policy, "context": encoder_params})

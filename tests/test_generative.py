@@ -260,7 +260,11 @@ def test_bc_and_vae_configs_validate():
         VAETrainConfig(kl_targets=(7, 10), kl_target=32)
     with pytest.raises(ValueError, match="train must be"):
         VAETrainConfig(train="encoder")
-    assert dataclasses.replace(VAETrainConfig(epochs=5), beta_start=0.0).beta(4) == 1.0
+    assert VAETrainConfig(epochs=5, beta_schedule="linear", beta_start=0.0).beta(4) == 1.0
+    with pytest.raises(ValueError, match="beta_schedule"):
+        VAETrainConfig(beta_schedule="cosine")
+    with pytest.raises(ValueError, match="kl_band"):
+        VAETrainConfig(kl_band=(0.9, 0.8))
 
 
 def test_study_games_teach_only_their_human_seats(env, dataset):

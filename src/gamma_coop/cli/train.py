@@ -184,10 +184,12 @@ def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, h
                   out: Path = typer.Option(Path("runs/vae"), help="output directory"), preset: str = PRESET,
                   epochs: Optional[int] = typer.Option(None, min=1, help="default: the preset's"),
                   kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served (32)"),
-                  beta_end: Optional[float] = typer.Option(None, min=0.0, help="the KL weight reached at the last "
-                                                           "epoch (annealed from 0.01; default 1)"),
+                  beta_schedule: str = typer.Option("kl", help="kl: beta steered to bring validation KL to the "
+                                                    "target; linear: 0.01 -> --beta-end over the epochs"),
+                  beta_end: Optional[float] = typer.Option(None, min=0.0, help="the largest KL weight (default 1)"),
                   seed: int = SEED, resume: bool = RESUME):
-    """Train the GAMMA VAE (ELBO, beta 0.01 -> 1, KL-target model selection) on joint trajectories."""
+    """Train the GAMMA VAE (ELBO; beta from 0.01, steered towards the KL target; KL-target model selection) on
+    joint trajectories."""
     from gamma_coop.artifacts import CheckpointError
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.vae import train_vae
@@ -195,7 +197,8 @@ def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, h
     check_preset(preset)
     chosen, source = trajectories(data, layout, split)
     try:
-        cfg = vae_config(preset, chosen[0].layout, epochs=epochs, kl_target=kl_target, beta_end=beta_end, seed=seed)
+        cfg = vae_config(preset, chosen[0].layout, epochs=epochs, kl_target=kl_target, beta_end=beta_end, seed=seed,
+                         beta_schedule=beta_schedule)
         vae = train_vae(to_sequences(chosen), cfg, out, source=source, resume=resume, console=err_console,
                         extra={"data_selection": {"spec": data, "layout": layout, "split": split}})
     except (CheckpointError, ValueError) as err:
