@@ -223,8 +223,8 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
             vae_stages[f"ha-{mode}"] = f"vae-{base}-{mode}"
 
     # evaluation partners: the held-out agents of every population trained, and the human proxy
-    evaluators = {("heldout" if p == "fcp" else f"heldout_{p}"): (d, "heldout") for p, d in pop_dirs.items()
-                  if _has_heldout(d)}
+    evaluators = {("heldout" if p == "fcp" else f"heldout_{p}"): (pop_dirs[p], "heldout")
+                  for p in sorted(pop_dirs, key=lambda p: p != "fcp") if _has_heldout(pop_dirs[p])}
     if has_human:
         evaluators["bc_test"] = (bc_dirs["test"], "all")
     results = {"layout": cfg.layout, "preset": cfg.preset, "seeds": cfg.seeds, "partners": list(evaluators),

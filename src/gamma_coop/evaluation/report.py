@@ -159,8 +159,9 @@ def _vae_blocks(results: dict, out: Path) -> list[Block]:
     blocks: list[Block] = [
         Heading(2, "Generative models"),
         Paragraph("The model each VAE serves: the epoch with the best validation log-likelihood among those whose "
-                  "validation KL (nats per 100-step chunk) is under the target; in bold when its KL lies within "
-                  "0.7-1.0 x the target. Fine-tuned models (DFT) keep the base model's encoder, so no target applies."),
+                  "validation KL (nats per 100-step chunk) lies within 0.7-1.0 x the target (under the target when "
+                  "none does); in bold when it does. Fine-tuned models (DFT) keep the base model's encoder, so no "
+                  "target applies."),
         Table(["VAE", "trajectories", "epochs", "KL target", "served epoch", "served KL", "KL / target",
                "highest KL", "val log-lik / step", "train s"], rows),
         Figure("Validation KL and beta per epoch", plots.vae_kl_curves(vaes, out / "figures" / "vae_kl.png"))]
