@@ -223,8 +223,8 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
             vae_stages[f"ha-{mode}"] = f"vae-{base}-{mode}"
 
     # evaluation partners: the held-out agents of every population trained, and the human proxy
-    evaluators = {("heldout" if p == "fcp" else f"heldout_{p}"): (pop_dirs[p], "heldout")
-                  for p in sorted(pop_dirs, key=lambda p: p != "fcp") if _has_heldout(pop_dirs[p])}
+    with_heldout = [p for p in sorted(pop_dirs, key=lambda p: p != "fcp") if _has_heldout(pop_dirs[p])]
+    evaluators = {("heldout" if p == "fcp" else f"heldout_{p}"): (pop_dirs[p], "heldout") for p in with_heldout}
     if has_human:
         evaluators["bc_test"] = (bc_dirs["test"], "all")
     results = {"layout": cfg.layout, "preset": cfg.preset, "seeds": cfg.seeds, "partners": list(evaluators),
@@ -234,7 +234,7 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
     if cfg.coverage:
         results["coverage"] = {source: _coverage_stage(stages, cfg, out, source, vae_dirs[source], pop_dirs[source],
                                                        has_human)
-                               for source in vae_dirs if source in pop_dirs and _has_heldout(pop_dirs[source])}
+                               for source in vae_dirs if source in with_heldout}
     for name, spec in methods.items():
         coop = _cooperator_stage(stages, cfg, out, name, spec, pop_dirs, bc_dirs, vae_dirs, vae_stages, base)
         evaluation = _evaluation_stage(stages, cfg, out, name, coop, evaluators)

@@ -142,18 +142,10 @@ def vae_coverage(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"
 
 
 def coverage_table(result: dict, title: str) -> Table:
-    table = Table("reference H", "set", "recall", "precision", "NN distance", "recall (latent)",
-                  "precision (latent)", "log-lik / step", "return", "claim holds", title=title)
-    for ref, row in result["references"].items():
-        for g in ("G_vae", "G_pop"):
-            ev, lat = row["events"][g], row["latent"][g]
-            table.add_row(f"{ref} ({result['chunks'][ref]} chunks)", g, f"{ev['recall']:.3f}",
-                          f"{ev['precision']:.3f}", f"{ev['nn_distance']:.2f}", f"{lat['recall']:.3f}",
-                          f"{lat['precision']:.3f}", f"{row['log_likelihood'][g]:.3f}",
-                          f"{result['return'][g]:.1f}",
-                          ("yes" if result["verdict"][ref]["holds"] else "no: " + ", ".join(
-                              k for k, v in result["verdict"][ref].items() if k != "holds" and not v))
-                          if g == "G_vae" else "")
+    from gamma_coop.evaluation.coverage import TABLE_HEADERS, table_rows
+    table = Table(*TABLE_HEADERS, title=title)
+    for cells, _ in table_rows(result):
+        table.add_row(*cells)
     return table
 
 

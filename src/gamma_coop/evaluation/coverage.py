@@ -36,9 +36,9 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from gamma_coop.data.sequences import Replayer, Sequences, to_sequences
-from gamma_coop.data.store import Trajectory
+from gamma_coop.data.store import Trajectory, replay_states
 from gamma_coop.generative.partner import vae_agent
-from gamma_coop.generative.vae import VAE, log_likelihoods
+from gamma_coop.generative.vae import VAE, sampled_log_likelihoods
 from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.nets.vae import VAEConfig, encode
 from gamma_coop.overcooked import EVENTS, Overcooked
@@ -133,12 +133,8 @@ def event_rates(chunks: ChunkSet, chunk: int = CHUNK) -> np.ndarray:
 @functools.partial(jax.jit, static_argnums=0)
 def _events_per_step(env: Overcooked, starts, actions):
     """[N, T, 2, len(EVENTS)] for trajectories replayed from starts [N] with joint actions [N, T, 2]."""
-    def replay(start, joint):
-        def body(state, a):
-            state, _, info = env.step(None, state, a)
-            return state, jnp.stack([info["events"][e] for e in EVENTS], -1)
-        return jax.lax.scan(body, start, joint)[1]
-    return jax.vmap(replay)(starts, actions)
+    info = jax.vmap(lambda start, joint: replay_states(env, start, joint)[2])(starts, actions)
+    return jnp.stack([info["events"][e] for e in EVENTS], -1)
 
 
 def posterior_means(vae: VAE, chunks: ChunkSet, batch: int = 256) -> np.ndarray:
@@ -160,12 +156,9 @@ def vae_log_likelihood(vae: VAE, chunks: ChunkSet, key, samples: int = IW_SAMPLE
 
 @functools.partial(jax.jit, static_argnums=(0, 6))
 def _vae_iw(net: VAEConfig, params, obs, actions, mask, key, samples: int):
-    B = actions.shape[0]
     mean, log_std = encode(net, params["encoder"], obs, actions, mask)
-    z = mean + jnp.exp(log_std) * jax.random.normal(key, (samples, B, net.latent))
-    rep = lambda x: jnp.broadcast_to(x, (samples, *x.shape)).reshape(samples * B, *x.shape[1:])  # noqa: E731
-    log_lik = log_likelihoods(net, params["decoder"], rep(obs), rep(actions), rep(mask),
-                              z.reshape(samples * B, -1)).sum(1).reshape(samples, B)
+    z = mean + jnp.exp(log_std) * jax.random.normal(key, (samples, *mean.shape))
+    log_lik = sampled_log_likelihoods(net, params["decoder"], obs, actions, mask, z)
     return iw_log_marginal(log_lik, gaussian_log_density(z, 0.0, jnp.zeros_like(z)),
                            gaussian_log_density(z, mean, log_std))
 
@@ -276,3 +269,24 @@ def verdict(row: dict, returns: dict) -> dict:
              "precision": ev["G_vae"]["precision"] >= PRECISION_RATIO * ev["G_pop"]["precision"],
              "competence": returns["G_vae"] >= COMPETENCE_RATIO * returns["G_pop"]}
     return {**parts, "holds": all(parts.values())}
+
+
+TABLE_HEADERS = ("H (chunks)", "set", "recall", "precision", "NN distance", "recall (latent)", "precision (latent)",
+                 "log-lik of H / step", "return with members", "claim holds")
+
+
+def table_rows(result: dict) -> list[tuple[list[str], bool]]:
+    """`measure_coverage`'s result as table rows (cells under TABLE_HEADERS), each with whether it is a G_vae row
+    whose claim holds; the verdict (and what fails) stands in G_vae's row."""
+    rows = []
+    for ref, row in result["references"].items():
+        holds = result["verdict"][ref]
+        failed = ", ".join(k for k, ok in holds.items() if k != "holds" and not ok)
+        for g in ("G_vae", "G_pop"):
+            ev, lat = row["events"][g], row["latent"][g]
+            verdict = ("yes" if holds["holds"] else f"no: {failed}") if g == "G_vae" else ""
+            rows.append(([f"{ref} ({result['chunks'][ref]})", g, f"{ev['recall']:.3f}", f"{ev['precision']:.3f}",
+                          f"{ev['nn_distance']:.2f}", f"{lat['recall']:.3f}", f"{lat['precision']:.3f}",
+                          f"{row['log_likelihood'][g]:.3f}", f"{result['return'][g]:.1f}", verdict],
+                         g == "G_vae" and holds["holds"]))
+    return rows

@@ -138,9 +138,7 @@ def _save(fig, path: Path) -> Path:
 def vae_kl_curves(vaes: dict, path: Path) -> Path:
     """Per VAE: validation KL (and beta, on a log axis) against epochs, with the KL target and the band the
     selection should land in (0.7 - 1.0 x the target); the served epoch marked."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = _pyplot()
     fig, axes = plt.subplots(1, len(vaes), figsize=(4.2 * len(vaes), 3.2), dpi=120, squeeze=False)
     for ax, (name, v) in zip(axes[0], vaes.items()):
         epochs = [c["epoch"] for c in v["curve"]]
@@ -160,9 +158,4 @@ def vae_kl_curves(vaes: dict, path: Path) -> Path:
         twin.set_yscale("log")
         twin.set_ylabel("beta", color="C2")
         ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return _save(fig, path)

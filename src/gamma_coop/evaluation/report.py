@@ -17,6 +17,7 @@ import os
 from pathlib import Path
 
 from gamma_coop.evaluation import plots
+from gamma_coop.evaluation.coverage import TABLE_HEADERS, table_rows
 from gamma_coop.evaluation.stats import ALPHA, comparisons, exploits_proxy, results_table
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -178,22 +179,9 @@ def _vae_blocks(results: dict, out: Path) -> list[Block]:
                              f"higher recall and likelihood than G_pop, precision >= 0.8 x G_pop's and a return "
                              f"within 10%.")]
         for source, c in coverage.items():
-            rows = []
-            for ref, row in c["references"].items():
-                for g in ("G_vae", "G_pop"):
-                    ev, lat = row["events"][g], row["latent"][g]
-                    holds = c["verdict"][ref]
-                    verdict = ("yes" if holds["holds"] else "no: " + ", ".join(
-                        k for k, ok in holds.items() if k != "holds" and not ok)) if g == "G_vae" else ""
-                    rows.append([Cell(f"{ref} ({c['chunks'][ref]})"), Cell(g), Cell(f"{ev['recall']:.3f}"),
-                                 Cell(f"{ev['precision']:.3f}"), Cell(f"{ev['nn_distance']:.2f}"),
-                                 Cell(f"{lat['recall']:.3f}"), Cell(f"{lat['precision']:.3f}"),
-                                 Cell(f"{row['log_likelihood'][g]:.3f}"), Cell(f"{c['return'][g]:.1f}"),
-                                 Cell(verdict, holds["holds"] and g == "G_vae")])
-            blocks += [Heading(3, f"VAE {source}"),
-                       Table(["H (chunks)", "set", "recall", "precision", "NN distance", "recall (latent)",
-                              "precision (latent)", "log-lik of H / step", "return with members", "claim holds"],
-                             rows)]
+            rows = [[Cell(text, holds and k == len(cells) - 1) for k, text in enumerate(cells)]
+                    for cells, holds in table_rows(c)]
+            blocks += [Heading(3, f"VAE {source}"), Table(list(TABLE_HEADERS), rows)]
     return blocks
 
 

@@ -24,7 +24,7 @@ from rich.console import Console
 
 from gamma_coop.artifacts import write_manifest
 from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
-from gamma_coop.generative.vae import VAE, VAETrainConfig, load_vae, log_likelihoods, train_vae
+from gamma_coop.generative.vae import VAE, VAETrainConfig, load_vae, sampled_log_likelihoods, train_vae
 from gamma_coop.nets.vae import VAEConfig, encode
 
 MODES = ("dft", "fft")
@@ -101,9 +101,6 @@ def marginal_log_likelihood(vae: VAE, seqs: Sequences, sampler: tuple, *, sample
 
 @functools.partial(jax.jit, static_argnums=(0, 8))
 def _marginal(net, dec_params, obs, actions, mask, mean, std, key, samples):
-    B = actions.shape[0]
-    z = mean + std * jax.random.normal(key, (samples, B, net.latent))
-    rep = lambda x: jnp.broadcast_to(x, (samples, *x.shape)).reshape(samples * B, *x.shape[1:])  # noqa: E731
-    ll = log_likelihoods(net, dec_params, rep(obs), rep(actions), rep(mask), z.reshape(samples * B, -1))
-    per_chunk = ll.sum(1).reshape(samples, B)
+    z = mean + std * jax.random.normal(key, (samples, actions.shape[0], net.latent))
+    per_chunk = sampled_log_likelihoods(net, dec_params, obs, actions, mask, z)
     return jnp.sum(jax.nn.logsumexp(per_chunk, 0) - jnp.log(samples))

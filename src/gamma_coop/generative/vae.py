@@ -134,6 +134,15 @@ def log_likelihoods(cfg: VAEConfig, dec_params, obs, actions, mask, z):
     return jnp.where(mask, jnp.take_along_axis(logits, actions[..., None].astype(jnp.int32), -1)[..., 0], 0.0)
 
 
+def sampled_log_likelihoods(cfg: VAEConfig, dec_params, obs, actions, mask, z):
+    """sum_t log p(a_t | z_k, history) per sample and chunk [K, B], for K latent samples z [K, B, L] of each of the
+    chunks [B, T] (the chunks repeated K times, one decoder pass)."""
+    K, B = z.shape[:2]
+    rep = lambda x: jnp.broadcast_to(x, (K, *x.shape)).reshape(K * B, *x.shape[1:])  # noqa: E731
+    ll = log_likelihoods(cfg, dec_params, rep(obs), rep(actions), rep(mask), z.reshape(K * B, -1))
+    return ll.sum(1).reshape(K, B)
+
+
 def loss_fn(cfg: VAEConfig, params, obs, actions, mask, key, beta):
     recon, kl = elbo_terms(cfg, params, obs, actions, mask, key)
     steps = jnp.maximum(mask.sum(), 1)
@@ -315,7 +324,8 @@ def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
 
     def parse(m):
         if m.get("format") != VAE_FORMAT:
-            raise ValueError(f"format {m.get('format')!r}, not {VAE_FORMAT!r}: made by an older version, train it again")
+            raise ValueError(f"format {m.get('format')!r}, not {VAE_FORMAT!r}: made by an older version, "
+                             f"train it again")
         net = VAEConfig.from_dict(m["net"])
         return (net, target_key(m["kl_target"] if kl_target is None else kl_target),
                 init_vae(net, jax.random.PRNGKey(0), example_obs(m["layout"], net.obs)))
