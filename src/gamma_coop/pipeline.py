@@ -17,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import socket
 import time
 from pathlib import Path
 from typing import Callable, Optional
@@ -170,7 +171,8 @@ class Stages:
         self.console.rule(f"({self.count}) {name}")
         start = time.perf_counter()
         build(path, resume)
-        record = {"fingerprint": fp, "path": str(path), "wall_s": time.perf_counter() - start, "config": config}
+        record = {"fingerprint": fp, "path": str(path), "wall_s": time.perf_counter() - start,
+                  "host": socket.gethostname(), "config": config}
         record_path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(record_path, json.dumps(record, indent=1, default=str).encode())
         self.records[name] = {**record, "cached": False}
@@ -246,6 +248,7 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
     results["figures"] = _figures_stage(stages, cfg, out, results, pop_dirs["fcp"], vae_dirs, bc_dirs)
     results["stages"] = {name: r["wall_s"] for name, r in stages.records.items()}
     results["cached_stages"] = [name for name, r in stages.records.items() if r["cached"]]
+    results["stage_hosts"] = {name: r.get("host", "?") for name, r in stages.records.items()}
     return results
 
 

@@ -1,4 +1,5 @@
-"""`gamma run`: the paper's whole experiment on one layout, every stage cached and resumable."""
+"""`gamma run`: the paper's whole experiment on one layout, every stage cached and resumable; `gamma grid`: the
+same on several layouts, with one combined report."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from gamma_coop.cli.common import LAYOUT, PRESET, SEED, check_preset, console, e
 
 def register(root: typer.Typer) -> None:
     root.command("run")(run_cmd)
+    root.command("grid")(grid_cmd)
 
 
 def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
@@ -48,3 +50,32 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
     cached = results["cached_stages"]
     console.print(f"[bold]done in {results['wall_s']:.0f} s[/] ({len(results['stages'])} stages"
                   + (f", {len(cached)} kept from before" if cached else "") + f"): {report}")
+
+
+def grid_cmd(layouts: str = typer.Option("all", help="'all' (the paper's six) or comma-separated names"),
+             methods: str = typer.Option("grid", help="comma-separated, or 'grid' (FCP, FCP+GAMMA, MEP, MEP+GAMMA, "
+                                         "CoMeDi, CoMeDi+GAMMA, PPO-BC, GAMMA-HA-DFT) or 'all'"),
+             seeds: int = typer.Option(5, min=1, help="Cooperator seeds per method"),
+             preset: str = PRESET, seed: int = SEED,
+             out: Path = typer.Option(Path("runs/grid"), help="output directory (one folder per layout)"),
+             resume: bool = typer.Option(False, help="continue stages a killed run left unfinished")):
+    """The paper's simulated experiment on several layouts: each layout's `gamma run` stages (cached, resumable;
+    OUT/LAYOUT is a `gamma run` folder), then OUT/report/report.html with every layout's tables, the normalised
+    chart across layouts and on how many layouts each hypothesis holds.
+
+    Example: gamma grid --layouts cramped_room,coordination_ring --seeds 5 --out runs/grid --resume"""
+    from gamma_coop.artifacts import CheckpointError
+    from gamma_coop.grid import GRID_METHODS, GridConfig, parse_layouts, run_grid
+    from gamma_coop.pipeline import METHODS, PipelineError
+    check_preset(preset)
+    chosen_layouts = parse_layouts(layouts)
+    for layout in chosen_layouts:
+        game(layout)
+    chosen = {"grid": GRID_METHODS, "all": tuple(METHODS)}.get(methods)
+    chosen = chosen or tuple(m.strip() for m in methods.split(",") if m.strip())
+    try:
+        cfg = GridConfig(layouts=chosen_layouts, methods=chosen, seeds=seeds, preset=preset, seed=seed)
+        grid, report = run_grid(cfg, out, resume=resume, console=err_console)
+    except (PipelineError, CheckpointError, ValueError, FileNotFoundError) as err:
+        fail(str(err))
+    console.print(f"[bold]done in {grid['wall_s']:.0f} s[/] ({len(grid['layouts'])} layouts): {report}")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gamma_coop.evaluation.stats import normalised_summary, results_table
+from gamma_coop.evaluation.stats import exploits_proxy, normalised, normalised_summary, results_table
 from gamma_coop.partners.rollout import mean_se
 
 
@@ -93,14 +93,34 @@ def normalised_bars(documents: dict | Sequence[dict], path: Path) -> Path:
     return _save(fig, path)
 
 
-def _grouped_bars(ax, methods: list[str], values: dict[str, list[tuple[float, float]]]) -> None:
-    """values: partner -> (mean, se) per method; one group per method, one bar per partner."""
+def layout_bars(documents: Sequence[dict], partner: str, path: Path) -> Path:
+    """The paper's Figure 3: layouts on the x axis, one bar per method, its return with `partner` normalised by
+    the best method of the layout (± SE). Methods not judged with the human proxy (`exploits_proxy`) are left
+    out of its chart."""
+    plt = _pyplot()
+    documents = [results for results in documents if partner in results["partners"]]
+    methods = list(dict.fromkeys(name for results in documents for name in results["methods"]
+                                 if not (partner == results.get("proxy") and exploits_proxy(results, name))))
+    values = {name: [normalised(results, partner).get(name, (np.nan, np.nan)) for results in documents]
+              for name in methods}
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.22 * len(methods) * len(documents) + 2.5), 3.8), dpi=120)
+    _grouped_bars(ax, [results["layout"] for results in documents], values, _colours(methods))
+    ax.axhline(1.0, color="grey", lw=0.8, ls="--")
+    ax.set_title(f"normalised by the best method per layout, with {partner}", fontsize=9)
+    ax.set_ylabel("normalised return (± SE)")
+    return _save(fig, path)
+
+
+def _grouped_bars(ax, groups: list[str], values: dict[str, list[tuple[float, float]]],
+                  colours: dict | None = None) -> None:
+    """values: bar name -> (mean, se) per group; one group of bars per x tick, one bar per name."""
     width = 0.8 / max(1, len(values))
-    x = np.arange(len(methods))
-    for k, (partner, pairs) in enumerate(values.items()):
+    x = np.arange(len(groups))
+    for k, (name, pairs) in enumerate(values.items()):
         mean, se = np.array(pairs, np.float64).reshape(-1, 2).T
-        ax.bar(x + (k - (len(values) - 1) / 2) * width, mean, width, yerr=se, capsize=2, label=partner)
-    ax.set_xticks(x, methods, rotation=30, ha="right", fontsize=7)
+        ax.bar(x + (k - (len(values) - 1) / 2) * width, mean, width, yerr=se, capsize=2, label=name,
+               color=(colours or {}).get(name))
+    ax.set_xticks(x, groups, rotation=30, ha="right", fontsize=7)
     ax.legend(fontsize=7)
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from gamma_coop.evaluation import plots
 from gamma_coop.evaluation.coverage import TABLE_HEADERS, table_rows
-from gamma_coop.evaluation.stats import ALPHA, comparisons, exploits_proxy, results_table
+from gamma_coop.evaluation.stats import ALPHA, across_layouts, comparisons, exploits_proxy, results_table
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
@@ -71,6 +71,88 @@ def write_report(results: dict, out: Path) -> Path:
     return path
 
 
+def write_grid_report(grid: dict, out: Path) -> Path:
+    """The grid's report (`gamma grid`): across layouts first, then each layout's tables; returns report.html."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    documents = grid["layouts"]
+    blocks = _grid_summary_blocks(grid, out) + _grid_vae_blocks(documents)
+    for results in documents:
+        blocks += [Heading(2, f"Layout {results['layout']}"),
+                   Paragraph(f"Evaluation partners: {', '.join(results['partners'])}; full report with figures: "
+                             f"{Path(os.path.relpath(Path(results['out']), out)).as_posix()}/report/report.md")
+                   if results.get("out") else Paragraph(f"Evaluation partners: {', '.join(results['partners'])}.")]
+        blocks += _table_blocks(results, level=3)
+    blocks += _grid_timing_blocks(grid)
+    (out / "report.md").write_text(_markdown(blocks, out), encoding="utf-8")
+    path = out / "report.html"
+    path.write_text(_html(blocks[0].text, blocks), encoding="utf-8")
+    return path
+
+
+def _grid_summary_blocks(grid: dict, out: Path) -> list[Block]:
+    documents = grid["layouts"]
+    cfg = grid["config"]
+    partners = list(dict.fromkeys(p for results in documents for p in results["partners"]))
+    blocks: list[Block] = [
+        Heading(1, f"GAMMA Cooperator experiment on {len(documents)} layouts"),
+        Paragraph(f"Preset {cfg['preset']}, {documents[0]['seeds'] if documents else '?'} seeds per method; layouts "
+                  f"{', '.join(r['layout'] for r in documents)}; methods {', '.join(cfg['methods'])} (those "
+                  f"needing human data only where the 2019 trials exist)."),
+        Heading(2, "Across layouts")]
+    for partner in partners:
+        blocks.append(Figure(f"Final return with {partner}, normalised by the best method of each layout "
+                             f"(mean ± SE over seeds)", plots.layout_bars(documents, partner,
+                                                                        out / "figures" / f"layouts_{partner}.png")))
+    rows = []
+    for partner in partners:
+        for (a, b), (significant, tested) in across_layouts(documents, partner).items():
+            rows.append([Cell(f"{a} > {b}"), Cell(partner), Cell(f"{len(significant)} of {len(tested)}",
+                                                                 bool(significant)),
+                         Cell(", ".join(significant) or "none")])
+    blocks += [Paragraph(f"On how many layouts each hypothesis holds: one-sided Welch t-test over seeds, "
+                         f"Holm-Bonferroni over that layout's hypotheses with that partner, p (Holm) < {ALPHA}."),
+               Table(["hypothesis", "partner", "significant on", "layouts"], rows) if rows
+               else Paragraph("No hypotheses among these methods.", note=True)]
+    return blocks
+
+
+def _grid_vae_blocks(documents: list[dict]) -> list[Block]:
+    rows = []
+    for results in documents:
+        coverage = results.get("coverage") or {}
+        for name, v in (results.get("vaes") or {}).items():
+            target = v["kl_target"]
+            ratio = v["served"]["kl"] / target if math.isfinite(target) else math.nan
+            claim = "; ".join(f"{ref}: {'holds' if holds['holds'] else 'no'}"
+                              for ref, holds in coverage.get(name, {}).get("verdict", {}).items())
+            rows.append([Cell(results["layout"]), Cell(name), Cell(f"{target:g}"), Cell(f"{v['served']['kl']:.1f}"),
+                         Cell(_num(ratio, ".2f"), 0.7 <= ratio <= 1.0), Cell(claim or "not measured")])
+    if not rows:
+        return []
+    return [Heading(2, "Generative models"),
+            Paragraph("Served validation KL against the KL target (bold within 0.7-1.0 x), and whether the novelty "
+                      "claim holds per reference set (each layout's report has the measures)."),
+            Table(["layout", "VAE", "KL target", "served KL", "KL / target", "novelty claim"], rows)]
+
+
+def _grid_timing_blocks(grid: dict) -> list[Block]:
+    rows = []
+    for results in grid["layouts"]:
+        stages = results.get("stages") or {}
+        hosts = results.get("stage_hosts") or {}
+        cached = set(results.get("cached_stages") or ())
+        for stage, seconds in stages.items():
+            rows.append([Cell(results["layout"]), Cell(stage), Cell(f"{seconds:.1f}"),
+                         Cell("yes" if stage in cached else ""), Cell(hosts.get(stage, "?"))])
+        rows.append([Cell(results["layout"], True), Cell("total", True), Cell(f"{sum(stages.values()):.1f}", True),
+                     Cell(""), Cell("")])
+    return [Heading(2, "Timings"),
+            Paragraph(f"Wall seconds of each stage when it ran (kept from an earlier run: its first time), and the "
+                      f"host it ran on; the grid took {grid.get('wall_s', math.nan):.0f} s this time."),
+            Table(["layout", "stage", "wall seconds", "kept", "host"], rows)]
+
+
 def results_markdown(results: dict) -> str:
     """The results table and the significance tables, as Markdown."""
     return _markdown(_table_blocks(results), Path("."))
@@ -87,21 +169,21 @@ def _title_blocks(results: dict) -> list[Block]:
                       f"evaluation partners: {partners}.")]
 
 
-def _table_blocks(results: dict) -> list[Block]:
+def _table_blocks(results: dict, level: int = 2) -> list[Block]:
     blocks: list[Block] = [
-        Heading(2, "Results"),
+        Heading(level, "Results"),
         Paragraph("Final return per method (each seed's last checkpoint, mean over many episodes in both seats): "
                   "mean ± standard error over seeds; normalised by the best method for that partner; "
                   "the best per column in bold. Methods trained against a model of the human data (PPO-BC, "
                   "PPO-BC+GAMMA) are marked 'exploitable' with the human proxy: as in the paper, they are not "
                   "judged on it (no bold, no hypothesis), only against the held-out agents."),
         _results_table(results),
-        Heading(2, "Significance"),
+        Heading(level, "Significance"),
         Paragraph(f"One-sided Welch t-tests of H1: mean(a) > mean(b) over seeds, Holm-Bonferroni correction over "
                   f"the hypotheses of each partner; significant when p (Holm) < {ALPHA}."),
     ]
     for partner in results["partners"]:
-        blocks.append(Heading(3, f"with {partner}"))
+        blocks.append(Heading(level + 1, f"with {partner}"))
         table = _significance_table(results, partner)
         blocks.append(table if table.rows else Paragraph("No hypotheses among these methods.", note=True))
     return blocks

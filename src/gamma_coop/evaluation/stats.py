@@ -147,6 +147,23 @@ def normalised_summary(documents: Sequence[dict], partner: str) -> dict[str, tup
     return summary
 
 
+def across_layouts(documents: Sequence[dict], partner: str) -> dict[tuple[str, str], tuple[list[str], list[str]]]:
+    """Per hypothesis (a, b) tested with `partner` on some layout: (the layouts where it is significant after
+    each layout's Holm correction, the layouts where it was tested), in order of first appearance."""
+    counts: dict[tuple[str, str], tuple[list[str], list[str]]] = {}
+    for results in documents:
+        if partner not in results["partners"]:
+            continue
+        for c in comparisons(results, partner):
+            if np.isnan(c.p):
+                continue
+            significant, tested = counts.setdefault((c.a, c.b), ([], []))
+            tested.append(results["layout"])
+            if c.significant:
+                significant.append(results["layout"])
+    return counts
+
+
 def results_table(results: dict) -> list[TableRow]:
     """One row per method (display order): mean +- SE over seeds, n seeds and the normalised score per partner."""
     norms = {partner: normalised(results, partner) for partner in results["partners"]}

@@ -16,9 +16,10 @@ so beta follows one of two schedules:
 * "kl" (training a VAE): `warmup_epochs` at `beta_start` (0.01: the latent is nearly free, so the encoder learns
   to use it and KL rises well above the target), then after every epoch beta moves one step, times or divided by
   `beta_step`, towards holding validation KL inside `kl_band` x the target: up while KL is above the band, down
-  while below, kept while inside, always within [beta_start, beta_end]. The paper's schedule is linear in epochs
+  while below, kept while inside, always within [beta_min, beta_end] (beta_min 1e-4: on some layouts, e.g.
+  multi_strategy_counter, KL stays under the band at 0.01). The paper's schedule is linear in epochs
   "to control a target value for the KL"; geometric steps reach the needed beta, which can be anywhere in
-  0.01 .. 1, in a few epochs. KL answers beta with a lag of an epoch or two, so it can overshoot the band; the
+  1e-4 .. 1, in a few epochs. KL answers beta with a lag of an epoch or two, so it can overshoot the band; the
   selection's band (above) is what makes the served model one whose KL is near its target;
 * "linear": beta_start -> beta_end linearly over the epochs (fine-tuning: DFT at a constant beta, FFT 0.01 -> 2).
 
@@ -64,6 +65,7 @@ class VAETrainConfig:
     max_grad_norm: float = 1.0
     beta_start: float = 0.01
     beta_end: float = 1.0
+    beta_min: float = 1e-4        # "kl": the lowest beta the control may reach (below beta_start)
     beta_schedule: str = "kl"     # "kl" (controlled towards the KL target) or "linear"
     warmup_epochs: int = 3        # "kl": epochs at beta_start before the control starts
     beta_step: float = 1.5        # "kl": the factor of one step
@@ -85,6 +87,8 @@ class VAETrainConfig:
             raise ValueError("epochs, batch and chunk must be positive")
         if self.beta_schedule not in ("kl", "linear"):
             raise ValueError(f"beta_schedule must be 'kl' or 'linear', not {self.beta_schedule!r}")
+        if not 0 < self.beta_min <= self.beta_start:
+            raise ValueError(f"beta_min must be in (0, beta_start], not {self.beta_min}")
         if not (0 < self.kl_band[0] < self.kl_band[1] <= 1) or self.beta_step <= 1:
             raise ValueError(f"kl_band must be 0 < low < high <= 1 and beta_step > 1 (got {self.kl_band}, "
                              f"{self.beta_step})")
@@ -101,7 +105,7 @@ class VAETrainConfig:
         low, high = (f * self.kl_target for f in self.kl_band)
         kl, beta = val_kl[-1], betas[-1]
         beta = beta * self.beta_step if kl > high else beta / self.beta_step if kl < low else beta
-        return float(min(max(beta, self.beta_start), self.beta_end))
+        return float(min(max(beta, self.beta_min), self.beta_end))
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

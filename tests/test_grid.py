@@ -1,0 +1,94 @@
+"""`gamma grid`: its configuration, the across-layout count of hypotheses, the paper's Figure 3 chart and the
+combined report, on results documents with known outcomes."""
+
+import math
+
+import pytest
+from typer.testing import CliRunner
+
+from gamma_coop.cli import app
+from gamma_coop.evaluation import plots
+from gamma_coop.evaluation.report import write_grid_report
+from gamma_coop.evaluation.stats import across_layouts
+from gamma_coop.grid import GRID_METHODS, GridConfig, parse_layouts
+from gamma_coop.overcooked.layouts import PAPER_LAYOUTS
+from test_stats_report import make_results
+
+CLEAR_WIN = {"FCP": ("baseline", None, 40.0), "FCP+GAMMA": ("gamma", "FCP", 90.0),
+             "PPO-BC": ("baseline", None, 60.0)}
+NO_WIN = {"FCP": ("baseline", None, 70.0), "FCP+GAMMA": ("gamma", "FCP", 40.0),
+          "PPO-BC": ("baseline", None, 60.0)}
+
+
+def grid_document():
+    win = make_results(0, CLEAR_WIN, layout="cramped_room", seeds=5)
+    lose = make_results(1, NO_WIN, layout="coordination_ring", seeds=5)
+    no_human = make_results(2, CLEAR_WIN, layout="multi_strategy_counter", seeds=5)
+    no_human["partners"] = ["heldout"]
+    for doc in (win, lose):
+        doc["proxy"] = "bc_test"
+        doc["methods"]["PPO-BC"]["exploits_proxy"] = True
+    no_human["methods"].pop("PPO-BC")
+    cfg = {"preset": "quick", "methods": list(CLEAR_WIN), "layouts": [d["layout"] for d in (win, lose, no_human)]}
+    return {"config": cfg, "layouts": [win, lose, no_human], "wall_s": 12.0}
+
+
+def test_across_layouts_counts_where_each_hypothesis_holds():
+    documents = grid_document()["layouts"]
+    heldout = across_layouts(documents, "heldout")
+    significant, tested = heldout[("FCP+GAMMA", "FCP")]
+    assert tested == ["cramped_room", "coordination_ring", "multi_strategy_counter"]
+    assert significant == ["cramped_room", "multi_strategy_counter"]  # +50 at SE ~2 on both; -30 on the ring
+    proxy = across_layouts(documents, "bc_test")
+    assert proxy[("FCP+GAMMA", "FCP")] == (["cramped_room"], ["cramped_room", "coordination_ring"])
+    assert not any("PPO-BC" in pair for pair in proxy)  # not judged on the proxy it was trained against
+
+
+def test_layout_bars_leave_out_methods_not_judged_on_the_proxy(tmp_path, monkeypatch):
+    drawn = {}
+    original = plots._grouped_bars
+
+    def spy(ax, groups, values, colours=None):
+        drawn.update(groups=groups, values=values)
+        return original(ax, groups, values, colours)
+
+    monkeypatch.setattr(plots, "_grouped_bars", spy)
+    documents = grid_document()["layouts"]
+    assert plots.layout_bars(documents, "bc_test", tmp_path / "proxy.png").stat().st_size > 0
+    assert drawn["groups"] == ["cramped_room", "coordination_ring"]  # only layouts with the proxy
+    assert list(drawn["values"]) == ["FCP", "FCP+GAMMA"]
+    assert drawn["values"]["FCP+GAMMA"][0][0] == pytest.approx(1.0)  # the best of the layout
+    plots.layout_bars(documents, "heldout", tmp_path / "heldout.png")
+    assert drawn["groups"] == ["cramped_room", "coordination_ring", "multi_strategy_counter"]
+    assert list(drawn["values"]) == ["FCP", "FCP+GAMMA", "PPO-BC"]
+    assert all(math.isnan(x) for x in drawn["values"]["PPO-BC"][2])  # nan where a layout lacks the method
+
+
+def test_grid_report_has_every_layout_and_the_across_layout_line(tmp_path):
+    report = write_grid_report(grid_document(), tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    for layout in ("cramped_room", "coordination_ring", "multi_strategy_counter"):
+        assert f"## Layout {layout}" in md
+    assert "| FCP+GAMMA > FCP | heldout | **2 of 3** | cramped_room, multi_strategy_counter |" in md
+    assert "| FCP+GAMMA > FCP | bc_test | **1 of 2** | cramped_room |" in md
+    assert (tmp_path / "figures" / "layouts_bc_test.png").is_file()
+    assert report.read_text().count("data:image/png;base64") == 2
+
+
+def test_grid_config_and_layouts():
+    assert parse_layouts("all") == PAPER_LAYOUTS and len(PAPER_LAYOUTS) == 6
+    assert parse_layouts("cramped_room, coordination_ring") == ("cramped_room", "coordination_ring")
+    cfg = GridConfig(layouts=("cramped_room",), sizes={"eval_episodes": 3})
+    run = cfg.run_config("cramped_room")
+    assert run.methods == GRID_METHODS and run.seeds == 5 and run.eval_episodes == 3
+    with pytest.raises(ValueError, match="twice"):
+        GridConfig(layouts=("cramped_room", "cramped_room"))
+
+
+def test_grid_refuses_an_unknown_layout_or_method_before_any_work(tmp_path):
+    r = CliRunner().invoke(app, ["grid", "--layouts", "cramped_room,nowhere", "--out", str(tmp_path / "g")])
+    assert r.exit_code == 2 and "nowhere" in r.output
+    r = CliRunner().invoke(app, ["grid", "--layouts", "cramped_room", "--methods", "FCP,NOPE",
+                                 "--out", str(tmp_path / "g")])
+    assert r.exit_code == 2 and "NOPE" in r.output
+    assert not (tmp_path / "g").exists()
