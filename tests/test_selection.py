@@ -93,10 +93,13 @@ def test_the_kl_schedule_steers_validation_kl_into_its_band_and_back():
     assert betas[:3] == [0.01] * 3 and max(betas) > 0.02               # warm-up, then beta rises
     assert all(0.75 * 32 <= kl <= 0.95 * 32 for kl in kls[-8:])         # ... and is held where KL sits in the band
     assert len(set(betas[-8:])) == 1
-    # a latent that cannot carry the target: beta falls back to its start and stays there
+    # a latent that cannot carry the target: beta falls below its start to beta_min and stays there
     betas, kls = _controlled(cfg, lambda b: 10 / (1 + b), 20)
-    assert betas[-1] == cfg.beta_start
-    # beta never leaves [beta_start, beta_end], even for a KL that no beta brings down
+    assert betas[-1] == cfg.beta_min < cfg.beta_start
+    # ... while one that can at a beta under the start gets there: KL 20 at 0.01, 26 at 0.004 (in the band)
+    betas, kls = _controlled(cfg, lambda b: 30 / (1 + 50 * b), 20)
+    assert all(0.75 * 32 <= kl <= 0.95 * 32 for kl in kls[-8:]) and betas[-1] < cfg.beta_start
+    # beta never leaves [beta_min, beta_end], even for a KL that no beta brings down
     betas, _ = _controlled(cfg, lambda b: 100.0, 30)
     assert betas[-1] == cfg.beta_end and min(betas) == cfg.beta_start
     # the linear schedule ignores the KL

@@ -4,6 +4,9 @@ combined report.
 Each layout's stages live under OUT/LAYOUT exactly as `gamma run --out OUT/LAYOUT` would make them (the same
 stage records and fingerprints, so the same cache: a layout of the grid can be rerun, inspected or finished with
 `gamma run`, and the other way round). The grid adds OUT/grid.json (every layout's results) and OUT/report/.
+
+Where the stages run is the executor's business (`gamma_coop.execution`): in this process, or as Ray tasks on a
+cluster whose workers all see OUT (a shared file system). The stage records are the one cache either way.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ from rich.console import Console
 
 from gamma_coop.artifacts import atomic_write_bytes
 from gamma_coop.overcooked.layouts import PAPER_LAYOUTS
-from gamma_coop.pipeline import PipelineError, RunConfig, run_experiment
+from gamma_coop.execution import LocalExecutor, RayExecutor, RayResources, StageFailed
+from gamma_coop.pipeline import PipelineError, RunConfig, run_experiments
 
 # The methods of the paper's Figure 3 that run on a 2-core CPU at the quick preset (PPO-BC+GAMMA, GAMMA-HA-FFT
 # and the z-conditioned Cooperator can be added with --methods).
@@ -53,22 +57,34 @@ def parse_layouts(spec: str) -> tuple[str, ...]:
     return tuple(name.strip() for name in spec.split(",") if name.strip())
 
 
-def run_grid(cfg: GridConfig, out: Path, resume: bool = False, console: Optional[Console] = None) -> tuple[dict, Path]:
-    """Every layout's stages (in order; each layout's are cached and resumable as `gamma run`'s), then
+def make_executor(backend: str, console: Console, address: Optional[str] = None, cpus: float = 1.0,
+                  gpus: float = 0.0):
+    """The executor of `--backend local | ray` (Ray imported only for the latter)."""
+    if backend == "local":
+        return LocalExecutor(console)
+    try:
+        import ray  # noqa: F401
+    except ModuleNotFoundError:
+        raise ValueError("--backend ray needs Ray: pip install 'gamma-coop[grid]'") from None
+    return RayExecutor(console, address, RayResources(cpus=cpus, gpus=gpus))
+
+
+def run_grid(cfg: GridConfig, out: Path, resume: bool = False, console: Optional[Console] = None,
+             executor=None) -> tuple[dict, Path]:
+    """Every layout's stages on one executor (in this process by default, in the order of the layouts; on Ray,
+    all at once as their inputs allow), each layout's results and report as `gamma run` writes them, then
     OUT/grid.json and the combined report; returns (the grid document, report.html)."""
     from gamma_coop.evaluation.report import write_grid_report
     console = console or Console(stderr=True)
     out = Path(out)
-    run_configs = {layout: cfg.run_config(layout) for layout in cfg.layouts}  # every config checked before work
+    runs = [(cfg.run_config(layout), out / layout) for layout in cfg.layouts]  # every config checked before work
     start = time.perf_counter()
-    documents = []
-    for k, (layout, run_cfg) in enumerate(run_configs.items(), 1):
-        console.rule(f"[bold]layout {k}/{len(run_configs)}: {layout}")
-        try:
-            results, _ = run_experiment(run_cfg, out / layout, resume=resume, console=console)
-        except PipelineError as err:
-            raise PipelineError(f"{layout}: {err}") from err
-        documents.append({**results, "out": str(out / layout)})
-    grid = {"config": dataclasses.asdict(cfg), "layouts": documents, "wall_s": time.perf_counter() - start}
+    try:
+        documents = run_experiments(runs, resume=resume, console=console, executor=executor)
+    except StageFailed as err:
+        raise PipelineError(f"stage failed: {err}") from err
+    grid = {"config": dataclasses.asdict(cfg),
+            "layouts": [{**results, "out": str(run_out)} for results, (_, run_out) in zip(documents, runs)],
+            "wall_s": time.perf_counter() - start}
     atomic_write_bytes(out / "grid.json", json.dumps(grid, indent=1).encode())
     return grid, write_grid_report(grid, out / "report")

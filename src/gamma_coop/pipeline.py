@@ -17,16 +17,16 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-import socket
 import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import jax
 import numpy as np
 from rich.console import Console
 
 from gamma_coop.artifacts import atomic_write_bytes, fingerprint
+from gamma_coop.execution import LocalExecutor, StageTask
 from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, kl_target, run_sizes,
                                 selfplay_config, vae_config)
 from gamma_coop.sources import PartnerSource, population_partner
@@ -134,18 +134,25 @@ class PipelineError(Exception):
 
 
 class Stages:
-    """Runs stages once: record OUT/stages/NAME.json after a stage's artifact is complete."""
+    """One run's stages: each is kept when its record matches, else handed to the executor (which runs it now, or
+    as a Ray task after the stages it reads); `absorb` reads the records of those it ran, once they have finished."""
 
-    def __init__(self, out: Path, resume: bool, console: Console):
+    def __init__(self, out: Path, resume: bool, console: Console, executor=None, label: str = ""):
         self.out, self.resume, self.console = out, resume, console
+        self.executor = executor or LocalExecutor(console)
+        self.label = label                    # the layout's name in a grid, shown before each stage
         self.records: dict[str, dict] = {}
+        self.fingerprints: dict[str, str] = {}
+        self.submitted: dict[str, Path] = {}  # name -> record path, not yet absorbed
         self.count = 0
 
-    def run(self, name: str, path: Path, config: dict, build: Callable[[Path, bool], None],
-            resumable: bool = True, derived: bool = False) -> Path:
-        """derived: a cheap product of other stages (the figures), rebuilt when they change instead of refused."""
-        record_path = self.out / "stages" / f"{name}.json"
+    def run(self, name: str, path: Path, config: dict, build: Callable[[Path, bool, Console], None],
+            resumable: bool = True, derived: bool = False, deps: tuple[str, ...] = ()) -> Path:
+        """derived: a cheap product of other stages (the figures), rebuilt when they change instead of refused.
+        deps: the stages whose artifacts it reads."""
+        record_path = self._record_path(name)
         fp = fingerprint(config)
+        self.fingerprints[name] = fp
         self.count += 1
         if record_path.exists():
             record = json.loads(record_path.read_text())
@@ -156,49 +163,105 @@ class Stages:
                 raise PipelineError(f"stage {name}: {path} was made with another configuration; use another --out "
                                     f"or delete {path} and {record_path}")
             else:
-                self.console.print(f"[dim]({self.count}) {name}: done before ({record['wall_s']:.0f} s), kept[/]")
+                self.console.print(f"[dim]({self.count}) {self.label}{name}: done before ({record['wall_s']:.0f} s), "
+                                   f"kept[/]")
                 self.records[name] = {**record, "cached": True}
                 return path
-        resume = False
         if path.exists() and derived:
             shutil.rmtree(path)
-        elif path.exists():
-            if not self.resume:
-                raise PipelineError(f"stage {name}: {path} holds an unfinished run; pass --resume to continue it")
-            resume = resumable
-            if not resumable:
-                shutil.rmtree(path) if path.is_dir() else path.unlink()
-        self.console.rule(f"({self.count}) {name}")
-        start = time.perf_counter()
-        build(path, resume)
-        record = {"fingerprint": fp, "path": str(path), "wall_s": time.perf_counter() - start,
-                  "host": socket.gethostname(), "config": config}
-        record_path.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(record_path, json.dumps(record, indent=1, default=str).encode())
-        self.records[name] = {**record, "cached": False}
+        elif path.exists() and not self.resume:
+            raise PipelineError(f"stage {name}: {path} holds an unfinished run; pass --resume to continue it")
+        self.executor.submit(StageTask(f"({self.count}) {self.label}{name}", path, record_path, fp, config, build,
+                                       resumable, tuple(self._record_path(d) for d in deps)))
+        self.submitted[name] = record_path
         return path
 
+    def absorb(self) -> None:
+        """After the executor's `wait`: the records of the stages run since the last call."""
+        for name, record_path in self.submitted.items():
+            self.records[name] = {**json.loads(record_path.read_text()), "cached": False}
+        self.submitted = {}
+
     def fp(self, name: str) -> str:
-        return self.records[name]["fingerprint"]
+        return self.fingerprints[name]
+
+    def _record_path(self, name: str) -> Path:
+        return self.out / "stages" / f"{name}.json"
 
 
-def run_experiment(cfg: RunConfig, out: Path, resume: bool = False,
-                   console: Optional[Console] = None) -> tuple[dict, Path]:
+def run_experiment(cfg: RunConfig, out: Path, resume: bool = False, console: Optional[Console] = None,
+                   executor=None) -> tuple[dict, Path]:
     """`gamma run`: every stage, then OUT/results.json and the report; returns (results, report.html)."""
+    results = run_experiments([(cfg, Path(out))], resume=resume, console=console, executor=executor)[0]
+    return results, Path(out) / "report" / "report.html"
+
+
+def run_experiments(runs: Sequence[tuple[RunConfig, Path]], resume: bool = False, console: Optional[Console] = None,
+                    executor=None) -> list[dict]:
+    """Several runs (a grid's layouts) on one executor, each writing OUT/results.json and its report. Every stage
+    of every run is submitted before the first wait, so a parallel executor runs independent stages and layouts
+    together; in this process they run in the order submitted."""
     from gamma_coop.evaluation.report import write_report
     start = time.perf_counter()
-    results = run_pipeline(cfg, out, resume=resume, console=console)
-    results["wall_s"] = time.perf_counter() - start
-    atomic_write_bytes(Path(out) / "results.json", json.dumps(results, indent=1).encode())
-    return results, write_report(results, Path(out) / "report")
+    documents = run_pipelines(runs, resume=resume, console=console, executor=executor)
+    for results, (_, out) in zip(documents, runs):
+        results["wall_s"] = time.perf_counter() - start
+        atomic_write_bytes(out / "results.json", json.dumps(results, indent=1).encode())
+        write_report(results, out / "report")
+    return documents
 
 
-def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optional[Console] = None) -> dict:
+def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optional[Console] = None,
+                 executor=None) -> dict:
     """Run (or finish) every stage; returns the results document the report is made from."""
+    return run_pipelines([(cfg, Path(out))], resume=resume, console=console, executor=executor)[0]
+
+
+def run_pipelines(runs: Sequence[tuple[RunConfig, Path]], resume: bool = False, console: Optional[Console] = None,
+                  executor=None) -> list[dict]:
     console = console or Console(stderr=True)
-    out = Path(out)
+    executor = executor or LocalExecutor(console)
+    labelled = len(runs) > 1
+    plans = [_submit(cfg, Stages(out, resume, console, executor, f"{cfg.layout}/" if labelled else ""))
+             for cfg, out in runs]
+    executor.wait()
+    documents = []
+    for plan in plans:
+        plan.stages.absorb()
+        documents.append(_collect(plan))
+    figures = [_figures_stage(plan, results) for plan, results in zip(plans, documents)]
+    executor.wait()
+    for plan, results, made in zip(plans, documents, figures):
+        plan.stages.absorb()
+        records = plan.stages.records
+        results["figures"] = made
+        results["stages"] = {name: r["wall_s"] for name, r in records.items()}
+        results["cached_stages"] = [name for name, r in records.items() if r["cached"]]
+        results["stage_hosts"] = {name: r.get("host", "?") for name, r in records.items()}
+    return documents
+
+
+@dataclasses.dataclass
+class _Plan:
+    """One run's stages as submitted: where each artifact will be."""
+    cfg: RunConfig
+    stages: Stages
+    methods: dict[str, Method]
+    has_human: bool
+    base: str
+    pop_dirs: dict[str, Path]
+    bc_dirs: dict[str, Path]
+    vae_dirs: dict[str, Path]
+    evaluators: dict[str, tuple[Path, str]]
+    coverage: dict[str, Path]
+    cooperators: dict[str, Path]
+    evaluations: dict[str, Path]
+
+
+def _submit(cfg: RunConfig, stages: Stages) -> _Plan:
+    """Submit every stage of one run but the figures (which pick the best Cooperator from the results)."""
+    console, out = stages.console, stages.out
     out.mkdir(parents=True, exist_ok=True)
-    stages = Stages(out, resume, console)
     methods = {m: METHODS[m] for m in cfg.methods}
     has_human = _has_human_data(cfg.layout)
     if not has_human:
@@ -225,30 +288,37 @@ def run_pipeline(cfg: RunConfig, out: Path, resume: bool = False, console: Optio
             vae_stages[f"ha-{mode}"] = f"vae-{base}-{mode}"
 
     # evaluation partners: the held-out agents of every population trained, and the human proxy
-    with_heldout = [p for p in sorted(pop_dirs, key=lambda p: p != "fcp") if _has_heldout(pop_dirs[p])]
+    with_heldout = [p for p in sorted(pop_dirs, key=lambda p: p != "fcp") if _heldout_members(cfg, p)]
     evaluators = {("heldout" if p == "fcp" else f"heldout_{p}"): (pop_dirs[p], "heldout") for p in with_heldout}
     if has_human:
         evaluators["bc_test"] = (bc_dirs["test"], "all")
-    results = {"layout": cfg.layout, "preset": cfg.preset, "seeds": cfg.seeds, "partners": list(evaluators),
-               "proxy": "bc_test" if has_human else None, "methods": {}, "config": dataclasses.asdict(cfg),
-               "human_adaptation_base": base if any(s.family == "gamma-ha" for s in methods.values()) else None,
-               "vaes": {name: _vae_summary(path) for name, path in vae_dirs.items()}}
-    if cfg.coverage:
-        results["coverage"] = {source: _coverage_stage(stages, cfg, out, source, vae_dirs[source], pop_dirs[source],
-                                                       has_human)
-                               for source in vae_dirs if source in with_heldout}
+    coverage = ({source: _coverage_stage(stages, cfg, out, source, vae_dirs[source], pop_dirs[source], has_human)
+                 for source in vae_dirs if source in with_heldout} if cfg.coverage else {})
+    cooperators, evaluations = {}, {}
     for name, spec in methods.items():
-        coop = _cooperator_stage(stages, cfg, out, name, spec, pop_dirs, bc_dirs, vae_dirs, vae_stages, base)
-        evaluation = _evaluation_stage(stages, cfg, out, name, coop, evaluators)
+        cooperators[name] = _cooperator_stage(stages, cfg, out, name, spec, pop_dirs, bc_dirs, vae_dirs, vae_stages,
+                                              base)
+        evaluations[name] = _evaluation_stage(stages, cfg, name, cooperators[name], evaluators)
+    return _Plan(cfg, stages, methods, has_human, base, pop_dirs, bc_dirs, vae_dirs, evaluators, coverage,
+                 cooperators, evaluations)
+
+
+def _collect(plan: _Plan) -> dict:
+    """The results document of a run whose stages have finished (all but the figures)."""
+    cfg, methods = plan.cfg, plan.methods
+    results = {"layout": cfg.layout, "preset": cfg.preset, "seeds": cfg.seeds, "partners": list(plan.evaluators),
+               "proxy": "bc_test" if plan.has_human else None, "methods": {}, "config": dataclasses.asdict(cfg),
+               "human_adaptation_base": plan.base if any(s.family == "gamma-ha" for s in methods.values()) else None,
+               "vaes": {name: _vae_summary(path) for name, path in plan.vae_dirs.items()}}
+    if cfg.coverage:
+        results["coverage"] = {source: json.loads(path.read_text()) for source, path in plan.coverage.items()}
+    for name, spec in methods.items():
+        evaluation = json.loads(plan.evaluations[name].read_text())
         results["methods"][name] = {"family": spec.family, "base": spec.base if spec.base in methods else None,
                                     "exploits_proxy": spec.exploits_proxy,
                                     "final": evaluation["final"], "curve": evaluation["curve"],
-                                    "train_s": stages.records[f"cooperator-{_slug(name)}"]["wall_s"],
-                                    "path": str(coop)}
-    results["figures"] = _figures_stage(stages, cfg, out, results, pop_dirs["fcp"], vae_dirs, bc_dirs)
-    results["stages"] = {name: r["wall_s"] for name, r in stages.records.items()}
-    results["cached_stages"] = [name for name, r in stages.records.items() if r["cached"]]
-    results["stage_hosts"] = {name: r.get("host", "?") for name, r in stages.records.items()}
+                                    "train_s": plan.stages.records[f"cooperator-{_slug(name)}"]["wall_s"],
+                                    "path": str(plan.cooperators[name])}
     return results
 
 
@@ -257,9 +327,9 @@ def _slug(name: str) -> str:
     return name.lower().replace("+", "-")
 
 
-def _has_heldout(pop_dir: Path) -> bool:
-    from gamma_coop.partners.population import load_population
-    return len(load_population(pop_dir).indices("heldout")) > 0
+def _heldout_members(cfg: RunConfig, population: str) -> int:
+    """How many of a population's members are kept out of training (evaluation partners)."""
+    return {"fcp": cfg.heldout, "mep": cfg.mep_heldout, "comedi": cfg.comedi_heldout}[population]
 
 
 def _vae_summary(path: Path) -> dict:
@@ -291,13 +361,13 @@ def _population_stage(stages: Stages, cfg: RunConfig, out: Path, method: str) ->
     if method == "comedi":
         job = ComediJob(cfg.layout, comedi_config(cfg.preset, cfg.layout, cfg.population_steps), cfg.seed,
                         cfg.comedi_conventions, cfg.comedi_heldout)
-        build = lambda path, resume: train_comedi(job, path, resume=resume, console=stages.console)
+        build = lambda path, resume, console: train_comedi(job, path, resume=resume, console=console)
     else:
         runs, heldout = (cfg.fcp_seeds, cfg.heldout) if method == "fcp" else (cfg.mep_members, cfg.mep_heldout)
         job = PopulationJob(method, cfg.layout, selfplay_config(cfg.preset, cfg.layout, cfg.population_steps),
                             cfg.seed, runs, heldout, ("init", "mid", "final"),
                             entropy_alpha=MEP_ENTROPY_ALPHA if method == "mep" else 0.0)
-        build = lambda path, resume: train_population(job, path, resume=resume, console=stages.console)
+        build = lambda path, resume, console: train_population(job, path, resume=resume, console=console)
     return stages.run(f"population-{method}", out / "populations" / method, job.to_dict(), build)
 
 
@@ -306,9 +376,9 @@ def _bc_stages(stages: Stages, cfg: RunConfig, out: Path) -> dict[str, Path]:
     from gamma_coop.partners.bc import fit_bc
     dirs = {}
     for split in ("train", "test"):
-        def build(path, resume, split=split):
+        def build(path, resume, console, split=split):
             fit_bc(human.human_trajectories(split, cfg.layout), f"human:{split}", path, seed=cfg.seed,
-                   max_epochs=cfg.bc_epochs, console=stages.console)
+                   max_epochs=cfg.bc_epochs, console=console)
         config = {"layout": cfg.layout, "split": split, "seed": cfg.seed, "epochs": cfg.bc_epochs}
         dirs[split] = stages.run(f"bc-{split}", out / "bc" / f"bc_{split}", config, build, resumable=False)
     return dirs
@@ -318,13 +388,14 @@ def _dataset_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, pop_d
     from gamma_coop.partners.population import load_population
     from gamma_coop.populations.dataset import write_population_dataset
 
-    def build(path, resume):
+    def build(path, resume, console):
         path.mkdir(parents=True)
         write_population_dataset(load_population(pop_dir), path / "trajectories.npz", cfg.dataset_episodes,
-                                 cfg.dataset_episodes // 4, cfg.seed, console=stages.console)
+                                 cfg.dataset_episodes // 4, cfg.seed, console=console)
 
     config = {"population": stages.fp(f"population-{source}"), "episodes": cfg.dataset_episodes, "seed": cfg.seed}
-    return stages.run(f"dataset-{source}", out / "data" / source, config, build, resumable=False) / "trajectories.npz"
+    return stages.run(f"dataset-{source}", out / "data" / source, config, build, resumable=False,
+                      deps=(f"population-{source}",)) / "trajectories.npz"
 
 
 def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Optional[Path]) -> Path:
@@ -334,16 +405,17 @@ def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Opt
     vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs, seed=cfg.seed,
                          kl_target=kl_target(cfg.layout, source))
 
-    def build(path, resume):
+    def build(path, resume, console):
         if data is None:
             trajectories, spec = human.human_trajectories("train", cfg.layout), "human:train"
         else:
             trajectories = [t for t in load_trajectories(data) if t.meta.get("split") != "heldout"]
             spec = str(data)
-        train_vae(to_sequences(trajectories), vae_cfg, path, source=spec, resume=resume, console=stages.console)
+        train_vae(to_sequences(trajectories), vae_cfg, path, source=spec, resume=resume, console=console)
 
     upstream = stages.fp(f"dataset-{source}") if data is not None else "human:train"
-    return stages.run(f"vae-{source}", out / "vae" / source, {"vae": vae_cfg.to_dict(), "data": upstream}, build)
+    return stages.run(f"vae-{source}", out / "vae" / source, {"vae": vae_cfg.to_dict(), "data": upstream}, build,
+                      deps=(f"dataset-{source}",) if data is not None else ())
 
 
 def _finetune_stage(stages: Stages, cfg: RunConfig, out: Path, mode: str, base: str, base_dir: Path) -> Path:
@@ -352,24 +424,23 @@ def _finetune_stage(stages: Stages, cfg: RunConfig, out: Path, mode: str, base: 
     from gamma_coop.generative.adapt import finetune
     from gamma_coop.generative.vae import load_vae
 
-    def build(path, resume):
+    def build(path, resume, console):
         finetune(load_vae(base_dir), to_sequences(human.human_trajectories("train", cfg.layout)), mode, path,
-                 source="human:train", epochs=cfg.finetune_epochs, seed=cfg.seed, resume=resume,
-                 console=stages.console)
+                 source="human:train", epochs=cfg.finetune_epochs, seed=cfg.seed, resume=resume, console=console)
 
     config = {"base": stages.fp(f"vae-{base}"), "mode": mode, "epochs": cfg.finetune_epochs, "seed": cfg.seed}
-    return stages.run(f"vae-{base}-{mode}", out / "vae" / f"{base}-{mode}", config, build)
+    return stages.run(f"vae-{base}-{mode}", out / "vae" / f"{base}-{mode}", config, build, deps=(f"vae-{base}",))
 
 
 def _coverage_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, vae_dir: Path, pop_dir: Path,
-                    has_human: bool) -> dict:
+                    has_human: bool) -> Path:
     from gamma_coop.data import human
     from gamma_coop.evaluation.coverage import measure_coverage
     from gamma_coop.generative.vae import load_vae
     from gamma_coop.partners.population import load_population
     path = out / "coverage" / f"{source}.json"
 
-    def build(path, resume):
+    def build(path, resume, console):
         humans = human.human_trajectories("test", cfg.layout) if has_human else None
         result = measure_coverage(load_vae(vae_dir), load_population(pop_dir), humans,
                                   episodes=cfg.coverage_episodes, seed=cfg.seed)
@@ -378,8 +449,8 @@ def _coverage_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, vae_
 
     config = {"vae": stages.fp(f"vae-{source}"), "population": stages.fp(f"population-{source}"),
               "humans": "human:test" if has_human else None, "episodes": cfg.coverage_episodes, "seed": cfg.seed}
-    stages.run(f"coverage-{source}", path, config, build, resumable=False)
-    return json.loads(path.read_text())
+    return stages.run(f"coverage-{source}", path, config, build, resumable=False,
+                      deps=(f"vae-{source}", f"population-{source}"))
 
 
 def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec: Method, pop_dirs: dict,
@@ -402,31 +473,32 @@ def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec
                         prioritised=cfg.mep_prioritised and which == "mep",
                         snapshots=cfg.curve_points,
                         context_vae=str(vae_dirs[which]) if spec.family == "zcond" else None)
-    build = lambda path, resume: train_cooperator(job, path, resume=resume, console=stages.console)
+    build = lambda path, resume, console: train_cooperator(job, path, resume=resume, console=console)
     return stages.run(f"cooperator-{_slug(name)}", out / "cooperators" / _slug(name),
-                      {"job": job.to_dict(), "partners": stages.fp(upstream)}, build)
+                      {"job": job.to_dict(), "partners": stages.fp(upstream)}, build, deps=(upstream,))
 
 
-def _evaluation_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, coop: Path, evaluators: dict) -> dict:
+def _evaluation_stage(stages: Stages, cfg: RunConfig, name: str, coop: Path, evaluators: dict) -> Path:
     from gamma_coop.evaluation.cooperators import EVALUATION, evaluate_cooperator
     from gamma_coop.partners.population import load_population
     path = coop / EVALUATION
 
-    def build(path, resume):
+    def build(path, resume, console):
         partners = {k: load_population(d).partner(which) for k, (d, which) in evaluators.items()}
         result = evaluate_cooperator(coop, partners, episodes=cfg.eval_episodes, curve_episodes=cfg.curve_episodes,
-                                     seed=cfg.seed, console=stages.console)
+                                     seed=cfg.seed, console=console)
         atomic_write_bytes(path, json.dumps(result).encode())
 
     config = {"cooperator": stages.fp(f"cooperator-{_slug(name)}"), "episodes": cfg.eval_episodes,
               "curve_episodes": cfg.curve_episodes, "seed": cfg.seed,
               "evaluators": {k: [str(d), w] for k, (d, w) in evaluators.items()}}
-    stages.run(f"evaluation-{_slug(name)}", path, config, build, resumable=False)
-    return json.loads(path.read_text())
+    readers = {"heldout": "population-fcp", "bc_test": "bc-test"}
+    deps = (f"cooperator-{_slug(name)}",) + tuple(readers.get(k, f"population-{k.removeprefix('heldout_')}")
+                                                  for k in evaluators)
+    return stages.run(f"evaluation-{_slug(name)}", path, config, build, resumable=False, deps=deps)
 
 
-def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp_dir: Path, vae_dirs: dict,
-                   bc_dirs: dict) -> dict:
+def _figures_stage(plan: _Plan, results: dict) -> dict:
     """The latent picture of the FCP VAE and a GIF of the best Cooperator (by its final score with the human
     proxy, or the held-out agents without one) with that partner."""
     from gamma_coop.data import human
@@ -439,9 +511,10 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
     judged = [m for m, r in results["methods"].items() if not (partner == results["proxy"] and r["exploits_proxy"])]
     best = max(judged or results["methods"], key=lambda m: np.mean(results["methods"][m]["final"][partner]))
     best_seed = int(np.argmax(results["methods"][best]["final"][partner]))
-    figures = out / "figures"
+    stages, cfg, vae_dirs, bc_dirs, fcp_dir = plan.stages, plan.cfg, plan.vae_dirs, plan.bc_dirs, plan.pop_dirs["fcp"]
+    figures = stages.out / "figures"
 
-    def build(path, resume):
+    def build(path, resume, console):
         path.mkdir(parents=True, exist_ok=True)
         if "fcp" in vae_dirs:
             vae = load_vae(vae_dirs["fcp"])
@@ -465,6 +538,6 @@ def _figures_stage(stages: Stages, cfg: RunConfig, out: Path, results: dict, fcp
 
     config = {"best": best, "seed": best_seed, "partner": partner,
               "inputs": sorted(r["fingerprint"] for r in stages.records.values())}
-    stages.run("figures", figures, config, build, resumable=False, derived=True)
-    return {"latent": str(figures / "latent.png") if (figures / "latent.png").exists() else None,
+    stages.run("figures", figures, config, build, resumable=False, derived=True, deps=tuple(stages.records))
+    return {"latent": str(figures / "latent.png") if "fcp" in vae_dirs else None,
             "gif": str(figures / "best_cooperator.gif"), "gif_caption": f"{best} (seed {best_seed}) with {partner}"}

@@ -57,17 +57,28 @@ def grid_cmd(layouts: str = typer.Option("all", help="'all' (the paper's six) or
                                          "CoMeDi, CoMeDi+GAMMA, PPO-BC, GAMMA-HA-DFT) or 'all'"),
              seeds: int = typer.Option(5, min=1, help="Cooperator seeds per method"),
              preset: str = PRESET, seed: int = SEED,
-             out: Path = typer.Option(Path("runs/grid"), help="output directory (one folder per layout)"),
-             resume: bool = typer.Option(False, help="continue stages a killed run left unfinished")):
+             out: Path = typer.Option(Path("runs/grid"), help="output directory (one folder per layout); with "
+                                      "Ray, on a file system every worker sees"),
+             resume: bool = typer.Option(False, help="continue stages a killed run left unfinished"),
+             backend: str = typer.Option("local", help="local (stages one after another in this process) | ray "
+                                         "(every stage a Ray task; needs the [grid] extra)"),
+             address: Optional[str] = typer.Option(None, help="Ray cluster: auto | ray://HOST:PORT (default: start "
+                                                   "a local one)"),
+             cpus_per_stage: float = typer.Option(1.0, min=0.01, help="Ray: CPUs each stage reserves"),
+             gpus_per_stage: Optional[float] = typer.Option(None, min=0.0, help="Ray: GPUs each stage reserves "
+                                                            "(default: 1 at the paper preset, else 0)")):
     """The paper's simulated experiment on several layouts: each layout's `gamma run` stages (cached, resumable;
     OUT/LAYOUT is a `gamma run` folder), then OUT/report/report.html with every layout's tables, the normalised
     chart across layouts and on how many layouts each hypothesis holds.
 
-    Example: gamma grid --layouts cramped_room,coordination_ring --seeds 5 --out runs/grid --resume"""
+    Examples: gamma grid --layouts cramped_room,coordination_ring --seeds 5 --out runs/grid --resume;
+    gamma grid --preset paper --backend ray --address auto --out /shared/grid --resume"""
     from gamma_coop.artifacts import CheckpointError
-    from gamma_coop.grid import GRID_METHODS, GridConfig, parse_layouts, run_grid
+    from gamma_coop.grid import GRID_METHODS, GridConfig, make_executor, parse_layouts, run_grid
     from gamma_coop.pipeline import METHODS, PipelineError
     check_preset(preset)
+    if backend not in ("local", "ray"):
+        fail(f"--backend must be local or ray, not {backend!r}")
     chosen_layouts = parse_layouts(layouts)
     for layout in chosen_layouts:
         game(layout)
@@ -75,7 +86,9 @@ def grid_cmd(layouts: str = typer.Option("all", help="'all' (the paper's six) or
     chosen = chosen or tuple(m.strip() for m in methods.split(",") if m.strip())
     try:
         cfg = GridConfig(layouts=chosen_layouts, methods=chosen, seeds=seeds, preset=preset, seed=seed)
-        grid, report = run_grid(cfg, out, resume=resume, console=err_console)
+        executor = make_executor(backend, err_console, address, cpus_per_stage,
+                                 gpus_per_stage if gpus_per_stage is not None else float(preset == "paper"))
+        grid, report = run_grid(cfg, out, resume=resume, console=err_console, executor=executor)
     except (PipelineError, CheckpointError, ValueError, FileNotFoundError) as err:
         fail(str(err))
     console.print(f"[bold]done in {grid['wall_s']:.0f} s[/] ({len(grid['layouts'])} layouts): {report}")

@@ -87,7 +87,7 @@ class VAETrainConfig:
             raise ValueError("epochs, batch and chunk must be positive")
         if self.beta_schedule not in ("kl", "linear"):
             raise ValueError(f"beta_schedule must be 'kl' or 'linear', not {self.beta_schedule!r}")
-        if not 0 < self.beta_min <= self.beta_start:
+        if self.beta_schedule == "kl" and not 0 < self.beta_min <= self.beta_start:
             raise ValueError(f"beta_min must be in (0, beta_start], not {self.beta_min}")
         if not (0 < self.kl_band[0] < self.kl_band[1] <= 1) or self.beta_step <= 1:
             raise ValueError(f"kl_band must be 0 < low < high <= 1 and beta_step > 1 (got {self.kl_band}, "

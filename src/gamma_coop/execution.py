@@ -1,0 +1,129 @@
+"""Where the stages of `gamma run` / `gamma grid` execute: in this process, one after another (the default), or as
+Ray tasks on a cluster (`gamma grid --backend ray`), each with its declared resources, after the stages it reads.
+
+A stage is a `StageTask`: its folder, its record file and a `build(path, resume, console)` that writes the
+artifact. `execute` runs one wherever it lands: where the folder already exists (a stage interrupted before, or a
+Ray task retried after its worker died) it continues from the last checkpoint, or starts over for the short stages
+that cannot; the record is written last, atomically, so a record means a finished artifact. Both backends run
+this same function on the same files, so a grid started on one can be finished on the other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import socket
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+from rich.console import Console
+
+from gamma_coop.artifacts import atomic_write_bytes
+
+
+class StageFailed(Exception):
+    """A stage raised an error of its own (bad configuration, bad data): the run stops with its message."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StageTask:
+    label: str                          # "LAYOUT/NAME" in a grid, NAME in one run: what progress shows
+    path: Path                          # the artifact (a folder or a file)
+    record_path: Path                   # OUT/stages/NAME.json, written when the artifact is complete
+    fingerprint: str
+    config: dict
+    build: Callable[[Path, bool, Console], None]
+    resumable: bool                     # continues from its checkpoint; else an unfinished artifact is removed
+    deps: tuple[Path, ...] = ()         # record paths of the stages it reads
+
+
+def execute(task: StageTask, console: Console) -> dict:
+    """Run one stage to completion and write its record; returns the record."""
+    import json
+    resume = False
+    if task.path.exists():
+        if task.resumable:
+            resume = True
+        elif task.path.is_dir():
+            shutil.rmtree(task.path)
+        else:
+            task.path.unlink()
+    start = time.perf_counter()
+    task.build(task.path, resume, console)
+    record = {"fingerprint": task.fingerprint, "path": str(task.path), "wall_s": time.perf_counter() - start,
+              "host": socket.gethostname(), "config": task.config}
+    task.record_path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(task.record_path, json.dumps(record, indent=1, default=str).encode())
+    return record
+
+
+class LocalExecutor:
+    """Runs each stage when it is submitted, in this process (dependencies are submitted first)."""
+
+    def __init__(self, console: Console):
+        self.console = console
+
+    def submit(self, task: StageTask) -> None:
+        self.console.rule(task.label)
+        execute(task, self.console)
+
+    def wait(self) -> None:
+        pass
+
+
+@dataclasses.dataclass(frozen=True)
+class RayResources:
+    cpus: float = 1.0                   # per stage
+    gpus: float = 0.0                   # per stage (every stage runs JAX; 1 at the paper preset on a GPU cluster)
+    max_retries: int = 3                # for a worker that died (a stage's own error is not retried)
+
+
+class RayExecutor:
+    """Submits every stage as a Ray task as soon as it is known; a task starts when the stages it reads have
+    finished, so independent stages and layouts run in parallel. `wait` shows progress as tasks finish and stops
+    the run at the first stage that fails with an error of its own."""
+
+    def __init__(self, console: Console, address: Optional[str] = None, resources: RayResources = RayResources()):
+        import ray
+        self.ray, self.console, self.resources = ray, console, resources
+        if not ray.is_initialized():
+            # JAX on workers: no preallocation of the whole GPU, so a worker holds only what its stage needs
+            env = {"env_vars": {"XLA_PYTHON_CLIENT_PREALLOCATE": "false"}}
+            ray.init(address=address, runtime_env=env, log_to_driver=True, configure_logging=False)
+        self.remote = ray.remote(_run_task)
+        self.pending: dict = {}         # ObjectRef -> task
+        self.refs: dict[Path, object] = {}
+
+    def submit(self, task: StageTask) -> None:
+        ref = self.remote.options(name=task.label, num_cpus=self.resources.cpus, num_gpus=self.resources.gpus,
+                                  max_retries=self.resources.max_retries, retry_exceptions=False).remote(
+            task, *[self.refs[d] for d in task.deps if d in self.refs])
+        self.refs[task.record_path] = ref
+        self.pending[ref] = task
+        self.console.print(f"[dim]queued {task.label}[/]")
+
+    def wait(self) -> None:
+        ray = self.ray
+        done = 0
+        total = len(self.pending)
+        while self.pending:
+            ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=None)
+            for ref in ready:
+                task = self.pending.pop(ref)
+                try:
+                    record = ray.get(ref)
+                except ray.exceptions.RayError as err:
+                    for other in self.pending:
+                        ray.cancel(other, force=True)
+                    self.pending.clear()
+                    cause = getattr(err, "cause", None)
+                    raise StageFailed(f"{task.label}: {cause if cause is not None else err}") from err
+                done += 1
+                self.console.print(f"[green]done[/] {task.label} ({record['wall_s']:.0f} s on {record['host']}; "
+                                   f"{done}/{total}, {len(self.pending)} running or waiting)")
+
+
+def _run_task(task: StageTask, *deps) -> dict:
+    """The Ray task: `deps` are the records of the stages it reads (Ray starts it once they exist)."""
+    return execute(task, Console(stderr=True, force_terminal=False, width=120))
