@@ -10,7 +10,7 @@ import gamma_coop
 
 # Bottom to top; a module belongs to the layer of its longest matching prefix.
 LAYERS = (
-    ("gamma_coop", "gamma_coop.artifacts", "gamma_coop.progress", "gamma_coop.training"),
+    ("gamma_coop", "gamma_coop.artifacts", "gamma_coop.progress", "gamma_coop.training", "gamma_coop.execution"),
     ("gamma_coop.overcooked",),
     ("gamma_coop.data",),
     ("gamma_coop.nets",),
@@ -22,6 +22,7 @@ LAYERS = (
     ("gamma_coop.cooperator",),
     ("gamma_coop.evaluation",),
     ("gamma_coop.pipeline", "gamma_coop.benchmarks"),
+    ("gamma_coop.grid",),
     ("gamma_coop.cli", "gamma_coop.study"),
 )
 
