@@ -28,6 +28,21 @@ def study_data(db_path: Path, tick_ms: int = 20, horizon: int = 15, **study) -> 
             "final": {"questions": ["Which partner did you prefer?"]}}
 
 
+def write_config(tmp_path: Path, tick_ms: int = 50, horizon: int = 400, **study) -> Path:
+    """study.toml of `study_data` without the practice round, for a server in its own process."""
+    data = study_data(tmp_path / "study.db", tick_ms=tick_ms, horizon=horizon, **study)
+    data.pop("practice")
+    lines = []
+    for table in ("study", "rounds", "consent", "instructions", "attention", "final"):
+        lines.append(f"[{table}]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in data[table].items()]
+    for agent in data["agents"]:
+        lines += ["[[agents]]", f'name = "{agent["name"]}"', f'source = "{agent["source"]}"']
+    path = tmp_path / "study.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def make_runtime(data: dict, base: Path):
     from gamma_coop.study.server import Runtime
     runtime = Runtime(parse_config(data, base), ADMIN)

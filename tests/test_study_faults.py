@@ -13,21 +13,7 @@ from gamma_coop.study.bench import ServerProcess, run_bench
 from gamma_coop.study.config import load_config
 from gamma_coop.study.export import check_replay, export_games
 from gamma_coop.study.storage import INCOMPLETE, Database
-from study_support import SMALL_NET, database_rows, study_data
-
-
-def _write_config(tmp_path, **study):
-    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, **study)
-    data.pop("practice")
-    lines = []
-    for table in ("study", "rounds", "consent", "instructions", "attention", "final"):
-        lines.append(f"[{table}]")
-        lines += [f"{k} = {json.dumps(v)}" for k, v in data[table].items()]
-    for agent in data["agents"]:
-        lines += ["[[agents]]", f'name = "{agent["name"]}"', f'source = "{agent["source"]}"']
-    path = tmp_path / "study.toml"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+from study_support import SMALL_NET, database_rows, write_config
 
 
 async def _play_until_killed(server, token, seconds):
@@ -40,7 +26,7 @@ async def _play_until_killed(server, token, seconds):
 
 
 def test_sigkill_mid_game_loses_nothing_committed(tmp_path):
-    config = _write_config(tmp_path)
+    config = write_config(tmp_path)
     url = load_config(config).database_url
     server = ServerProcess(config).start()
     try:

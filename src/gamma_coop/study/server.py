@@ -26,6 +26,7 @@ from fastapi.exception_handlers import http_exception_handler
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel
 from sqlalchemy import func, select
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from gamma_coop.study.config import StudyConfig
 from gamma_coop.study.errors import StudyError
@@ -93,17 +94,24 @@ def create_app(runtime: Runtime) -> FastAPI:
         yield
         await runtime.shutdown()
 
+    # max_body_size counts a body's bytes as they stream in, whether or not it declares a Content-Length (a
+    # chunked one does not): past the limit the request is answered 413 and nothing more is read or parsed
     app = FastAPI(title=runtime.config.study.title, lifespan=lifespan, docs_url=None, redoc_url=None,
-                  openapi_url=None)
+                  openapi_url=None, max_body_size=MAX_BODY_BYTES)
 
     @app.exception_handler(StudyError)
     async def refused(request: Request, err: StudyError):
         return await http_exception_handler(request, HTTPException(err.status, str(err)))
 
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, err: StarletteHTTPException):
+        response = await http_exception_handler(request, err)
+        if err.status_code == 413:  # close the connection: the rest of the body is then never read
+            response.headers["Connection"] = "close"
+        return response
+
     @app.middleware("http")
-    async def bounded_bodies(request: Request, call_next):
-        if int(request.headers.get("content-length") or 0) > MAX_BODY_BYTES:
-            return JSONResponse({"detail": "request too large"}, status_code=413)
+    async def safe_headers(request: Request, call_next):
         response = await call_next(request)
         response.headers["X-Content-Type-Options"] = "nosniff"
         response.headers["Referrer-Policy"] = "no-referrer"  # session tokens are in the URL

@@ -1,0 +1,95 @@
+"""The study server, in its own process on loopback, against hostile and unlucky clients while a participant
+plays: bodies without a Content-Length are capped while they stream, and the game's tick does not notice.
+Every client here is bounded in time."""
+
+import asyncio
+import json
+import threading
+import time
+
+import httpx
+import pytest
+import websockets
+
+from gamma_coop.study.bench import ServerProcess
+from gamma_coop.study.server import MAX_BODY_BYTES
+from study_support import write_config
+
+CHUNK = b"x" * 65536
+
+
+@pytest.fixture
+def server(tmp_path):
+    process = ServerProcess(write_config(tmp_path, tick_ms=50, horizon=400)).start()
+    yield process
+    process.kill()
+
+
+def _at_first_game(server) -> str:
+    join = httpx.get(f"{server.url}/join", params={"pid": "player"}, follow_redirects=True, timeout=10)
+    token = str(join.url).rsplit("/", 1)[-1]
+    page = httpx.get(f"{server.url}/api/s/{token}", timeout=10).json()
+    for answers in ({"agree": True}, {}):
+        page = httpx.post(f"{server.url}/api/s/{token}/submit", json={"step": page["index"], "answers": answers},
+                          headers={"X-CSRF-Token": page["csrf"]}, timeout=10).json()
+    assert page["kind"] == "game"
+    return token
+
+
+async def _state_arrivals(server, token: str, seconds: float) -> list[float]:
+    """Play (STAY) for `seconds`; the arrival time of every state message."""
+    arrivals = []
+    async with websockets.connect(server.url.replace("http", "ws") + f"/ws/{token}") as ws:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            message = json.loads(await asyncio.wait_for(ws.recv(), 5))
+            if message["type"] == "state":
+                arrivals.append(time.monotonic())
+                await ws.send(json.dumps({"type": "action", "action": 4}))
+    return arrivals
+
+
+def _chunked_post(url: str, total: int, sent: list, outcome: list) -> None:
+    """POST `total` bytes with no Content-Length (chunked), counting what the server let through."""
+    def body():
+        for _ in range(total // len(CHUNK)):
+            sent[0] += len(CHUNK)
+            yield CHUNK
+    try:
+        outcome.append(httpx.post(url, content=body(), headers={"Content-Type": "application/json"},
+                                  timeout=30).status_code)
+    except httpx.HTTPError as err:  # the server answered and closed while the body was still coming
+        outcome.append(type(err).__name__)
+
+
+def test_a_chunked_body_is_cut_off_while_it_streams_and_the_game_ticks_on(server):
+    token = _at_first_game(server)
+    total = 200 * 1024 * 1024
+    posts = [([0], []) for _ in range(2)]
+    threads = [threading.Thread(target=_chunked_post, args=(f"{server.url}/api/s/bogus/submit", total, sent, out))
+               for sent, out in posts]
+    start = time.monotonic()
+    for t in threads:
+        t.start()
+    arrivals = asyncio.run(_state_arrivals(server, token, 4.0))
+    for t in threads:
+        t.join(30)
+    assert all(not t.is_alive() for t in threads)
+    for sent, outcome in posts:
+        assert outcome and outcome[0] in (413, "WriteError", "RemoteProtocolError", "ReadError"), outcome
+        # what got through before the answer: the cap plus what the sockets' buffers held, far from the 200 MB
+        assert sent[0] < 32 * 1024 * 1024, sent
+    assert time.monotonic() - start < 30
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    assert len(arrivals) > 40 and max(gaps) < 0.5, max(gaps)  # a 50 ms tick
+
+
+def test_declared_and_streamed_bodies_over_the_limit_are_413_for_every_route(server):
+    big = b"{" + b" " * MAX_BODY_BYTES + b"}"
+    for path in ("/api/s/bogus/submit", "/api/admin/invite", "/join", "/nowhere"):
+        r = httpx.post(f"{server.url}{path}", content=big, timeout=10)  # declared: refused before any read
+        assert r.status_code == 413, (path, r.status_code)
+    r = httpx.post(f"{server.url}/api/s/bogus/submit", content=iter([big]), timeout=10)  # the same, chunked
+    assert r.status_code == 413 and r.headers["connection"] == "close"
+    ok = httpx.post(f"{server.url}/api/s/bogus/submit", json={"step": 0, "answers": {}}, timeout=10)
+    assert ok.status_code == 404  # a small body still reaches the route
