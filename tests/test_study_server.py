@@ -211,3 +211,66 @@ def test_an_abandoned_game_is_incomplete_and_the_round_restarts(tmp_path):
         steps = sorted(s.t for s in rows["steps"] if s.game_id == first.id)
         assert steps == list(range(len(steps))) and 0 < len(steps) < 200
         assert client.get(f"/api/s/{token}").json()["kind"] == "practice"
+
+
+def test_a_socket_that_read_its_participant_before_the_round_ended_cannot_replay_it(client):
+    """The websocket race: a socket opened as a round ends reads the participant (still at the game's step)
+    before the step is saved; attaching it must not start a second game for the step already played."""
+    from gamma_coop.study.errors import GameRefused
+    from gamma_coop.study.messages import Outbox
+    token = _join(client)
+    for answers in ({"agree": True}, {}):
+        assert submit(client, token, answers).status_code == 200
+    stale = client.runtime.participants.get(token)          # read while the practice game is the current page
+    end, _ = play_over_socket(client, token)
+    assert end["status"] == COMPLETE and client.get(f"/api/s/{token}").json()["kind"] == "game"
+
+    async def attach():
+        return await client.runtime.games.attach(stale, Outbox())
+
+    with pytest.raises(GameRefused, match="round is over"):
+        client.portal.call(attach)
+    games = database_rows(client.runtime.config.database_url)["games"]
+    assert [(g.step, g.status) for g in games] == [(stale.step, COMPLETE)]
+
+
+def test_a_second_tab_waits_beside_the_first_and_nothing_is_skipped(tmp_path):
+    """A participant waiting for a human partner opens a second tab: both wait for the same partner, the game
+    is played once, and no skipped round is recorded when the first wait's time is up."""
+    runtime = make_runtime(_human_pair_data(tmp_path, pair_timeout_s=1.5), tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        a, b = _join(client, "a"), _join(client, "b")
+        with client.websocket_connect(f"/ws/{a}") as tab1, client.websocket_connect(f"/ws/{a}") as tab2:
+            assert tab1.receive_json()["type"] == "wait" and tab2.receive_json()["type"] == "wait"
+            end, _ = play_over_socket(client, b)
+            assert end["status"] == COMPLETE
+            for tab in (tab1, tab2):
+                kinds = []
+                while not kinds or kinds[-1] != "end":
+                    kinds.append(tab.receive_json()["type"])
+                assert kinds[0] == "start"
+        time.sleep(2.0)                                      # past the first wait's timeout
+        games = database_rows(runtime.config.database_url)["games"]
+        assert [g.status for g in games] == [COMPLETE]
+        assert client.get(f"/api/s/{a}").json()["kind"] == "survey"
+
+
+def test_one_participant_per_panel_id_even_when_joins_race(client):
+    tokens = []
+
+    def join():
+        tokens.append(_join(client, "panel-42"))
+
+    threads = [threading.Thread(target=join) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert len(tokens) == 8 and len(set(tokens)) == 1
+    assert submit(client, tokens[0], {"agree": True}).status_code == 200
+    again = _join(client, "panel-42")                        # the link clicked again: back to where they were
+    assert again == tokens[0] and client.get(f"/api/s/{again}").json()["kind"] == "instructions"
+    assert len(database_rows(client.runtime.config.database_url)["participants"]) == 1
+    assert _join(client, "panel-43") != again
+    # an id with a trailing newline is not the same id, nor a valid one
+    assert client.get("/join", params={"pid": "panel-42\n"}, follow_redirects=False).status_code == 422

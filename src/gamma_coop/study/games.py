@@ -61,7 +61,8 @@ class LiveGame:
 class _Waiting:
     participant: Participant
     step: int
-    joined: asyncio.Future
+    joined: asyncio.Future                       # the game, once a partner comes; cancelled when the wait ends
+    skipped: bool = False                        # ... because no partner came (the round is recorded skipped)
 
 
 class Games:
@@ -73,6 +74,10 @@ class Games:
         self.recorder: Optional[Recorder] = None
         self.executor = concurrent.futures.ThreadPoolExecutor(max_workers=4, thread_name_prefix="study-agent")
         self.live: dict[int, LiveGame] = {}            # by participant id
+        # the last protocol step each participant has finished (a game complete or skipped), set on this event loop
+        # the moment it ends, before the database commit that moves the participant on: a socket whose participant
+        # was read before that commit cannot start the finished step's game again
+        self.finished_step: dict[int, int] = {}
         self.lobby: dict[str, _Waiting] = {}           # human-human rounds waiting for a partner, by layout
         self.tick_intervals_ms: collections.deque = collections.deque(maxlen=20_000)
         self.counts = collections.Counter()
@@ -95,6 +100,8 @@ class Games:
         """The participant's live game and seat, joined or started (a human-human round waits for a partner)."""
         live = self.live.get(participant.id)
         if live is None:
+            if self.finished_step.get(participant.id, -1) >= participant.step:
+                raise GameRefused("this round is over; reload the page to go on")
             step = participant_steps(self.config, participant)[participant.step]
             if not step.is_game:
                 raise GameRefused(f"the current page is a {step.kind}, not a game")
@@ -119,7 +126,9 @@ class Games:
     async def _pair(self, participant: Participant, step: protocol.Step, outbox: Outbox) -> LiveGame:
         layout = step.condition.layout
         waiting = self.lobby.get(layout)
-        if waiting is not None and waiting.participant.id != participant.id and not waiting.joined.done():
+        if waiting is not None and waiting.participant.id == participant.id:
+            return await self._wait_beside(waiting, step, outbox)
+        if waiting is not None and not waiting.joined.done():
             del self.lobby[layout]
             live = self._start_game(step, [waiting.participant, participant], [waiting.step, participant.step])
             waiting.joined.set_result(live)
@@ -130,17 +139,34 @@ class Games:
         try:
             return await asyncio.wait_for(asyncio.shield(mine.joined), self.config.study.pair_timeout_s)
         except asyncio.TimeoutError:
+            mine.skipped = True
             await self._skip_round(participant, step)
             raise GameRefused("no partner arrived in time; this round is skipped") from None
         finally:
             if self.lobby.get(layout) is mine:
                 del self.lobby[layout]
+            if not mine.joined.done():
+                mine.joined.cancel()  # tells the participant's other tabs waiting beside this one
+
+    async def _wait_beside(self, waiting: _Waiting, step: protocol.Step, outbox: Outbox) -> LiveGame:
+        """The same participant in a second tab: wait for the same partner. Only the first wait times out and
+        records the skip, once; this one ends with it, or waits on alone if the first tab was closed."""
+        outbox.put({"type": "wait"})
+        try:
+            return await asyncio.shield(waiting.joined)
+        except asyncio.CancelledError:
+            if not waiting.joined.cancelled():
+                raise                   # this socket closed
+            if waiting.skipped:
+                raise GameRefused("no partner arrived in time; this round is skipped") from None
+        return await self._pair(waiting.participant, step, outbox)
 
     async def _skip_round(self, participant: Participant, step: protocol.Step) -> None:
         """A human-human round without a partner: recorded as skipped, and its survey skipped too."""
         row = self._game_record(step, participant.step, [participant, None], self.pool.engine(step.condition, False),
                                 agent_seat=None)
         self.recorder.add_game(row)
+        self.finished_step[participant.id] = participant.step
         jump = 2 if self.config.rounds.survey else 1
         done = self.recorder.finish_game(row.id, SKIPPED, 0.0, advance=[(participant.id, participant.step,
                                                                           participant.step + jump)])
@@ -208,6 +234,8 @@ class Games:
             status = COMPLETE if game.done else INCOMPLETE
         finally:
             advance = [(pid, step, step + 1) for pid, step in humans] if status == COMPLETE else []
+            for pid, step, _ in advance:
+                self.finished_step[pid] = step
             done = self.recorder.finish_game(game.id, status, game.score, game.agent_late_steps,
                                              game.rejected_messages, advance)
             try:

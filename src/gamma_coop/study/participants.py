@@ -8,6 +8,7 @@ import secrets
 from typing import Optional
 
 from sqlalchemy import or_, select
+from sqlalchemy.exc import IntegrityError
 
 from gamma_coop.study import protocol
 from gamma_coop.study.agents import is_human
@@ -16,7 +17,7 @@ from gamma_coop.study.errors import (BadExternalId, EnrollmentClosed, InvalidAns
                                      UnknownSession, WrongCsrf)
 from gamma_coop.study.storage import COMPLETE, Answer, Database, GameRecord, Participant, _now
 
-_EXTERNAL_ID = re.compile(r"^[A-Za-z0-9_.-]{1,128}$")
+_EXTERNAL_ID = re.compile(r"[A-Za-z0-9_.-]{1,128}")  # matched whole (fullmatch: no trailing newline)
 
 
 def participant_steps(config: StudyConfig, participant: Participant) -> list[protocol.Step]:
@@ -51,10 +52,26 @@ class Participants:
         return self.invite(external_id)
 
     def invite(self, external_id: Optional[str]) -> Participant:
-        """Enrolment with an external id checked first (letters, digits, '_', '-', '.')."""
-        if external_id is not None and not _EXTERNAL_ID.match(external_id):
+        """Enrolment with an external id checked first (letters, digits, '_', '-', '.'). One participant per
+        external id: a second join with it (a re-clicked link, two at once) returns the first one's session."""
+        if external_id is None:
+            return self.enroll(None)
+        if not _EXTERNAL_ID.fullmatch(external_id):
             raise BadExternalId()
-        return self.enroll(external_id)
+        existing = self._with_external_id(external_id)
+        if existing is not None:
+            return existing
+        try:
+            return self.enroll(external_id)
+        except IntegrityError:  # a concurrent join with this id enrolled first (the column is unique)
+            existing = self._with_external_id(external_id)
+            if existing is None:
+                raise
+            return existing
+
+    def _with_external_id(self, external_id: str) -> Optional[Participant]:
+        with self.db.session() as s:
+            return s.scalar(select(Participant).where(Participant.external_id == external_id))
 
     def get(self, token: str) -> Optional[Participant]:
         if not token or len(token) > 64:

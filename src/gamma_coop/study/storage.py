@@ -45,7 +45,7 @@ class Participant(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     token: Mapped[str] = mapped_column(String(64), unique=True, index=True)
     csrf: Mapped[str] = mapped_column(String(64))
-    external_id: Mapped[Optional[str]] = mapped_column(String(128))
+    external_id: Mapped[Optional[str]] = mapped_column(String(128), unique=True)  # a panel's id: one participant each
     order: Mapped[list] = mapped_column(JSON)                # [[agent, layout], ...] of the rounds
     step: Mapped[int] = mapped_column(Integer, default=0)     # index into protocol.steps_for(...)
     completion_code: Mapped[str] = mapped_column(String(64))
