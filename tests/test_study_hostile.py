@@ -93,3 +93,43 @@ def test_declared_and_streamed_bodies_over_the_limit_are_413_for_every_route(ser
     assert r.status_code == 413 and r.headers["connection"] == "close"
     ok = httpx.post(f"{server.url}/api/s/bogus/submit", json={"step": 0, "answers": {}}, timeout=10)
     assert ok.status_code == 404  # a small body still reaches the route
+
+
+async def _flood(server, token: str, sockets: int, seconds: float) -> dict:
+    """Open `sockets` websockets of one session and send actions on all of them as fast as they go."""
+    url = server.url.replace("http", "ws") + f"/ws/{token}"
+    outcome = {"refused": 0, "closed_by_server": 0, "sent": 0}
+
+    async def one():
+        try:
+            async with websockets.connect(url) as ws:
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    await ws.send('{"type": "action", "action": 1}')
+                    outcome["sent"] += 1
+                    if outcome["sent"] % 50 == 0:
+                        await asyncio.sleep(0)
+        except websockets.exceptions.InvalidStatus:
+            outcome["refused"] += 1
+        except websockets.exceptions.ConnectionClosed:
+            outcome["closed_by_server"] += 1
+
+    await asyncio.gather(*[one() for _ in range(sockets)])
+    return outcome
+
+
+def test_one_session_flooding_on_many_sockets_does_not_slow_another_game(server):
+    player = _at_first_game(server)
+    join = httpx.get(f"{server.url}/join", params={"pid": "flooder"}, follow_redirects=True, timeout=10)
+    flooder = str(join.url).rsplit("/", 1)[-1]
+
+    async def both():
+        flood = asyncio.create_task(_flood(server, flooder, 6, 4.0))
+        arrivals = await _state_arrivals(server, player, 5.0)
+        return arrivals, await flood
+
+    arrivals, outcome = asyncio.run(both())
+    assert outcome["refused"] == 2                     # 4 sockets per session at most
+    assert outcome["closed_by_server"] == 4            # each closed once it kept on past the rate limit
+    gaps = sorted(b - a for a, b in zip(arrivals, arrivals[1:]))
+    assert len(gaps) > 60 and gaps[int(0.99 * len(gaps))] < 0.2, gaps[-5:]  # 50 ms ticks, p99 under 200 ms

@@ -265,7 +265,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
             chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)
             state["kept"] = [state["params"] if c == epoch else kept for c, kept in zip(chosen, state["kept"])]
             run.save(state, history, epoch + 1)
-            update(f"beta {beta:.2f}  val ll/step {val['ll']:.3f}  KL {val['kl']:.1f}  acc {val['accuracy']:.3f}")
+            update(f"beta {beta:.3g}  val ll/step {val['ll']:.3f}  KL {val['kl']:.1f}  acc {val['accuracy']:.3f}")
 
     chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)
     selection = [{"kl_target": t, "epoch": c, **({k: history[c][f"val_{k}"] for k in ("ll", "kl", "accuracy")}

@@ -49,7 +49,8 @@ class StudySettings(_Strict):
     open_enrollment: bool = True       # /join creates participants; otherwise only admin invites
     pair_timeout_s: float = Field(120.0, gt=0)   # human-human rounds: wait this long for a partner
     abandon_after_s: float = Field(10.0, gt=0)   # a game nobody is connected to for this long ends, incomplete
-    max_messages_per_s: float = Field(30.0, gt=0)
+    max_messages_per_s: float = Field(30.0, gt=0)  # per session, all its sockets together
+    max_sockets_per_session: int = Field(4, ge=1)  # open websockets of one session (tabs, reconnects)
 
 
 class AgentSpec(_Strict):

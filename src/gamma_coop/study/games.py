@@ -268,10 +268,13 @@ class Games:
 
     def reject(self, live: Optional[LiveGame], outbox: Outbox, reason: str) -> None:
         """A message refused: counted (in its game too) and the browser told why."""
+        self.count_rejected(live)
+        outbox.put({"type": "error", "error": reason})
+
+    def count_rejected(self, live: Optional[LiveGame]) -> None:
         self.counts["rejected_messages"] += 1
         if live is not None:
             live.game.rejected_messages += 1
-        outbox.put({"type": "error", "error": reason})
 
     def status_line(self) -> str:
         intervals = np.asarray(self.tick_intervals_ms)

@@ -12,6 +12,7 @@ HTTP answers here, in one place: their status and their message as the detail.
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import json
 import logging
@@ -39,6 +40,7 @@ from gamma_coop.study.storage import COMPLETE, Database, GameRecord, Participant
 log = logging.getLogger("gamma_coop.study")
 
 MAX_BODY_BYTES = 64 * 1024
+FLOOD_MESSAGES = 200    # messages refused in a row by the rate limit, after which a socket is closed
 STATIC = resources.files("gamma_coop.study") / "static"
 
 
@@ -157,17 +159,35 @@ def create_app(runtime: Runtime) -> FastAPI:
         media = "text/javascript" if name.endswith(".js") else "text/css"
         return Response((STATIC / name).read_text(), media_type=media)
 
+    # one session's open sockets and its one message budget, shared by all of them: more tabs or sockets give
+    # neither more messages nor more of the server's time
+    sockets: collections.Counter = collections.Counter()
+    rates: dict[int, RateLimit] = {}
+
     @app.websocket("/ws/{token}")
     async def game_socket(ws: WebSocket, token: str):
         participant = await asyncio.to_thread(participants.get, token)
         if participant is None:
             await ws.close(code=4403, reason="unknown session")
             return
+        study = runtime.config.study
+        if sockets[participant.id] >= study.max_sockets_per_session:
+            await ws.close(code=4429, reason="too many connections for this session")
+            return
+        sockets[participant.id] += 1
+        try:
+            await _serve_socket(ws, participant, rates.setdefault(participant.id, RateLimit(study.max_messages_per_s)))
+        finally:
+            sockets[participant.id] -= 1
+            if not sockets[participant.id]:
+                del sockets[participant.id], rates[participant.id]
+
+    async def _serve_socket(ws: WebSocket, participant: Participant, limit: RateLimit):
         await ws.accept()
         outbox = Outbox()
-        limit = RateLimit(runtime.config.study.max_messages_per_s)
         attach = asyncio.create_task(games.attach_or_refuse(participant, outbox))
         sender = asyncio.create_task(_send_loop(ws, outbox))
+        refused_in_a_row = 0
         try:
             while True:
                 message = await ws.receive()
@@ -175,8 +195,16 @@ def create_app(runtime: Runtime) -> FastAPI:
                     break
                 live, seat = (attach.result() if attach.done() else None) or (None, None)
                 if not limit.allow():
-                    games.reject(live, outbox, "too many messages")
+                    refused_in_a_row += 1
+                    if refused_in_a_row > FLOOD_MESSAGES:  # no browser does this: stop reading it
+                        await ws.close(code=4429, reason="too many messages")
+                        break
+                    if refused_in_a_row == 1:  # told once per burst, not once per message
+                        games.reject(live, outbox, "too many messages")
+                    else:
+                        games.count_rejected(live)
                     continue
+                refused_in_a_row = 0
                 try:
                     action = parse_client_message(message.get("text") or message.get("bytes"))
                 except BadMessage as err:
