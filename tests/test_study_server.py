@@ -3,6 +3,7 @@ websocket messages validated without disturbing the game; human-human pairing; a
 
 import json
 import threading
+from pathlib import Path
 import time
 import warnings
 
@@ -109,6 +110,11 @@ def test_tokens_csrf_and_admin(client):
     assert client.get("/api/admin/export", headers={"Authorization": f"Bearer {ADMIN}"}).status_code == 404  # none yet
     invite = client.post("/api/admin/invite", headers={"Authorization": f"Bearer {ADMIN}"}).json()["url"]
     assert client.get(invite.split("testserver")[1]).status_code == 200
+    # header values that are not ASCII are wrong tokens, not server errors
+    assert client.get("/api/admin/summary", headers={"Authorization": "Bearer é".encode()}).status_code == 401
+    r = client.post(f"/api/s/{token}/submit", json={"step": 2, "answers": {}}, headers={"X-CSRF-Token": "ü".encode()})
+    assert r.status_code == 403
+    assert client.runtime.config.study.title in client.get("/").text   # the landing page has the study's title
 
 
 def test_bad_messages_are_refused_and_the_game_goes_on(client):
@@ -210,6 +216,8 @@ def test_an_abandoned_game_is_incomplete_and_the_round_restarts(tmp_path):
         assert first.status == INCOMPLETE
         steps = sorted(s.t for s in rows["steps"] if s.game_id == first.id)
         assert steps == list(range(len(steps))) and 0 < len(steps) < 200
+        absent = [s.absent for s in sorted(rows["steps"], key=lambda s: s.t) if s.game_id == first.id]
+        assert absent[0] == 0 and absent[-1] == 1       # seat 0 had no browser at the end: marked, not a choice
         assert client.get(f"/api/s/{token}").json()["kind"] == "practice"
 
 
@@ -274,3 +282,22 @@ def test_one_participant_per_panel_id_even_when_joins_race(client):
     assert _join(client, "panel-43") != again
     # an id with a trailing newline is not the same id, nor a valid one
     assert client.get("/join", params={"pid": "panel-42\n"}, follow_redirects=False).status_code == 422
+
+
+def test_the_export_leaves_no_temporary_folder_and_a_last_game_finishes_the_participant(tmp_path):
+    import tempfile
+    data = study_data(tmp_path / "study.db")
+    for key in ("consent", "instructions", "practice", "attention", "final"):
+        data.pop(key)
+    data["rounds"].update(agents=["random"], survey=False)         # the last page before "done" is a game
+    runtime = make_runtime(data, tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        token = _join(client)
+        assert play_over_socket(client, token)[0]["status"] == COMPLETE
+        assert client.get(f"/api/s/{token}").json()["kind"] == "done"
+        (participant,) = database_rows(runtime.config.database_url)["participants"]
+        assert participant.finished_at is not None
+        before = set(Path(tempfile.gettempdir()).glob("study-export-*"))
+        r = client.get("/api/admin/export", headers={"Authorization": f"Bearer {ADMIN}"})
+        assert r.status_code == 200 and len(r.content) > 100
+        assert set(Path(tempfile.gettempdir()).glob("study-export-*")) == before

@@ -66,3 +66,30 @@ def test_games_left_running_become_incomplete_with_their_steps(tmp_path):
     assert export_games(db, tmp_path / "complete.npz")[1] == 1                  # complete games only by default
     path, games, _ = export_games(db, tmp_path / "all.npz", incomplete=True)
     assert games == 2 and check_replay(path) == []
+
+
+def test_a_game_left_running_is_scored_with_the_rewards_of_its_recorded_steps(tmp_path):
+    env = Overcooked("cramped_room")
+    db = Database(f"sqlite:///{tmp_path / 'study.db'}")
+    recorder = Recorder(db, flush_s=0.01)
+    _record(recorder, env, "served-then-cut", len(SOUP_SCRIPT), finish=False)
+    recorder.close()
+    assert db.mark_interrupted_games() == 1
+    (game,) = database_rows(db.url)["games"]
+    assert game.status == INCOMPLETE and game.score == 20.0   # the soup it served before the server died
+
+
+def test_a_database_of_an_earlier_version_gets_the_new_columns(tmp_path):
+    import sqlite3
+    path = tmp_path / "old.db"
+    with sqlite3.connect(path) as connection:  # the steps table as it was before `absent`
+        connection.execute("CREATE TABLE steps (game_id VARCHAR(32) NOT NULL, t INTEGER NOT NULL, action0 INTEGER "
+                           "NOT NULL, action1 INTEGER NOT NULL, reward FLOAT NOT NULL, at_ms FLOAT NOT NULL, "
+                           "PRIMARY KEY (game_id, t))")
+        connection.execute("INSERT INTO steps VALUES ('old', 0, 4, 4, 0.0, 0.0)")
+    db = Database(f"sqlite:///{path}")
+    recorder = Recorder(db, flush_s=0.01)
+    _record(recorder, Overcooked("cramped_room"), "new", 3).result(10)
+    recorder.close()
+    steps = {(s.game_id, s.t): s.absent for s in database_rows(db.url)["steps"]}
+    assert steps[("old", 0)] == 0 and steps[("new", 2)] == 0

@@ -168,8 +168,8 @@ class Games:
         self.recorder.add_game(row)
         self.finished_step[participant.id] = participant.step
         jump = 2 if self.config.rounds.survey else 1
-        done = self.recorder.finish_game(row.id, SKIPPED, 0.0, advance=[(participant.id, participant.step,
-                                                                          participant.step + jump)])
+        done = self.recorder.finish_game(row.id, SKIPPED, 0.0, advance=[self._advance(participant, participant.step,
+                                                                                      jump)])
         await asyncio.wrap_future(done)
         self.counts["skipped"] += 1
 
@@ -210,22 +210,29 @@ class Games:
         self.counts["games"] += 1
         self.recorder.add_game(row)
         game = Game(row.id, engine, agent_seats, engine.env.initial_state(), c.study.tick_ms / 1e3,
-                    on_step=self._record_step)
+                    on_step=lambda game, actions, reward: self._record_step(live, actions, reward))
         participants = [p.id if p else None for p in seats]
         live = LiveGame(game, participants, "agent" if agent_seat is not None else "human", c.study.countdown_s)
-        humans = [(pid, s) for pid, s in zip([p for p in participants if p is not None], steps)]
-        for pid, _ in humans:
+        humans = [self._advance(p, s, 1) for p, s in zip([p for p in seats if p is not None], steps)]
+        for pid, *_ in humans:
             self.live[pid] = live
         live.task = asyncio.get_running_loop().create_task(self._play(live, humans))
         return live
 
-    def _record_step(self, game: Game, actions: tuple[int, int], reward: float) -> None:
+    def _record_step(self, live: LiveGame, actions: tuple[int, int], reward: float) -> None:
+        game = live.game
         at_ms = (game.tick_times[-1] - game.tick_times[0]) * 1e3
-        self.recorder.add_step(game.id, game.t - 1, actions, reward, at_ms)
+        absent = sum(1 << s for s in game.human_seats if not live.outboxes[s])
+        self.recorder.add_step(game.id, game.t - 1, actions, reward, at_ms, absent)
         if len(game.tick_times) > 1:
             self.tick_intervals_ms.append((game.tick_times[-1] - game.tick_times[-2]) * 1e3)
 
-    async def _play(self, live: LiveGame, humans: list[tuple[int, int]]) -> None:
+    def _advance(self, participant: Participant, step: int, jump: int) -> tuple[int, int, int, bool]:
+        """(participant id, from step, to step, whether that is the last page): how a finished game moves one on."""
+        pages = participant_steps(self.config, participant)
+        return participant.id, step, step + jump, pages[min(step + jump, len(pages) - 1)].kind == "done"
+
+    async def _play(self, live: LiveGame, humans: list[tuple[int, int, int, bool]]) -> None:
         game, abandon_after = live.game, self.config.study.abandon_after_s
         status = INCOMPLETE
         try:
@@ -233,15 +240,15 @@ class Games:
             await game.run(after_tick=lambda g: self._after_tick(live, abandon_after))
             status = COMPLETE if game.done else INCOMPLETE
         finally:
-            advance = [(pid, step, step + 1) for pid, step in humans] if status == COMPLETE else []
-            for pid, step, _ in advance:
+            advance = humans if status == COMPLETE else []
+            for pid, step, *_ in advance:
                 self.finished_step[pid] = step
             done = self.recorder.finish_game(game.id, status, game.score, game.agent_late_steps,
                                              game.rejected_messages, advance)
             try:
                 await asyncio.wrap_future(done)
             finally:
-                for pid, _ in humans:
+                for pid, *_ in humans:
                     if self.live.get(pid) is live:
                         del self.live[pid]
                 self.counts[status] += 1

@@ -110,7 +110,9 @@ class Participants:
             page.update(title="Last questions", text="Anything you tell us helps; these are optional.")
         else:
             page.update(title="Thank you!", completion_code=participant.completion_code,
-                        text="You have finished the study. Your completion code is below.")
+                        text="You have finished the study. Your completion code is below: copy it and enter it on "
+                             "the page that sent you here (for example, your panel's study page) to be credited. "
+                             "You can then close this tab.")
         return page
 
     def submit(self, token: str, csrf: Optional[str], index: int, answers: dict) -> dict:
@@ -119,7 +121,7 @@ class Participants:
             p = s.scalar(select(Participant).where(Participant.token == token).with_for_update())
             if p is None:
                 raise UnknownSession()
-            if not csrf or not secrets.compare_digest(csrf, p.csrf):
+            if not csrf or not secrets.compare_digest(csrf.encode(), p.csrf.encode()):  # bytes: any text
                 raise WrongCsrf()
             if index != p.step:
                 raise StaleSubmission()

@@ -14,9 +14,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import contextlib
+import html
 import json
 import logging
 import secrets
+import shutil
 import tempfile
 from importlib import resources
 from pathlib import Path
@@ -27,6 +29,7 @@ from fastapi.exception_handlers import http_exception_handler
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from pydantic import BaseModel
 from sqlalchemy import func, select
+from starlette.background import BackgroundTask
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from gamma_coop.study.config import StudyConfig
@@ -124,7 +127,7 @@ def create_app(runtime: Runtime) -> FastAPI:
 
     def require_admin(authorization: Optional[str]) -> None:
         given = (authorization or "").removeprefix("Bearer ").strip()
-        if not given or not secrets.compare_digest(given, runtime.admin_token):
+        if not given or not secrets.compare_digest(given.encode(), runtime.admin_token.encode()):  # bytes: any text
             raise HTTPException(401, "admin token missing or wrong")
 
     @app.get("/healthz")
@@ -133,7 +136,8 @@ def create_app(runtime: Runtime) -> FastAPI:
 
     @app.get("/")
     def landing():
-        return static_page("landing.html")
+        page = (STATIC / "landing.html").read_text()
+        return HTMLResponse(page.replace("Overcooked study", html.escape(runtime.config.study.title)))
 
     @app.get("/join")
     def join(pid: Optional[str] = None):
@@ -257,9 +261,15 @@ def create_app(runtime: Runtime) -> FastAPI:
     def admin_export(authorization: Optional[str] = Header(None)):
         require_admin(authorization)
         from gamma_coop.study.export import export_games   # its NoGamesError is a StudyError: a 404
-        path = Path(tempfile.mkdtemp(prefix="study-export-")) / "study_games.npz"
-        export_games(runtime.db, path)
-        return FileResponse(path, filename="study_games.npz", media_type="application/octet-stream")
+        folder = Path(tempfile.mkdtemp(prefix="study-export-"))
+        try:
+            export_games(runtime.db, folder / "study_games.npz")
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        return FileResponse(folder / "study_games.npz", filename="study_games.npz",
+                            media_type="application/octet-stream",
+                            background=BackgroundTask(shutil.rmtree, folder, ignore_errors=True))  # once sent
 
     app.state.runtime = runtime
     return app

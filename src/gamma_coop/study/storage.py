@@ -21,7 +21,8 @@ from typing import Any, Optional
 
 import jax.numpy as jnp
 import numpy as np
-from sqlalchemy import JSON, Float, ForeignKey, Integer, String, UniqueConstraint, create_engine, event, update
+from sqlalchemy import (JSON, Float, ForeignKey, Integer, String, UniqueConstraint, create_engine, event, func, select,
+                        update)
 from sqlalchemy.exc import OperationalError
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, sessionmaker
 
@@ -88,6 +89,8 @@ class StepRow(Base):
     action1: Mapped[int]
     reward: Mapped[float]
     at_ms: Mapped[float]                                      # tick time, ms after the game's first tick
+    # human seats with no browser connected at this step (bit s: seat s), whose STAY was not the person's choice
+    absent: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
 
 
 class Answer(Base):
@@ -131,13 +134,25 @@ class Database:
                     cursor.execute(f"PRAGMA {pragma}")
                 cursor.close()
         Base.metadata.create_all(self.engine)
+        self._add_missing_columns()
         self.session = sessionmaker(self.engine, expire_on_commit=False)
 
+    def _add_missing_columns(self) -> None:
+        """A database made by an earlier version lacks the columns added since (create_all makes tables only)."""
+        from sqlalchemy import inspect, text
+        present = {c["name"] for c in inspect(self.engine).get_columns("steps")}
+        if "absent" not in present:
+            with self.engine.begin() as connection:
+                connection.execute(text("ALTER TABLE steps ADD COLUMN absent INTEGER NOT NULL DEFAULT 0"))
+
     def mark_interrupted_games(self) -> int:
-        """Games left running by a previous server (killed, crashed) are incomplete. Returns how many."""
+        """Games left running by a previous server (killed, crashed) are incomplete, scored with the rewards of
+        the steps they recorded. Returns how many."""
+        recorded = (select(func.coalesce(func.sum(StepRow.reward), 0.0)).where(StepRow.game_id == GameRecord.id)
+                    .scalar_subquery())
         with self.session.begin() as s:
             return s.execute(update(GameRecord).where(GameRecord.status == RUNNING)
-                             .values(status=INCOMPLETE, ended_at=_now())).rowcount
+                             .values(status=INCOMPLETE, ended_at=_now(), score=recorded)).rowcount
 
     def close(self) -> None:
         self.engine.dispose()
@@ -150,7 +165,7 @@ class _Finish:
     score: float
     agent_late_steps: int
     rejected_messages: int
-    advance: list[tuple[int, int, int]]    # (participant id, from step, to step)
+    advance: list[tuple[int, int, int, bool]]  # (participant id, from step, to step, to the last page)
     done: concurrent.futures.Future
 
 
@@ -170,12 +185,14 @@ class Recorder:
     def add_game(self, game: GameRecord) -> None:
         self._queue.put(game)
 
-    def add_step(self, game_id: str, t: int, actions: tuple[int, int], reward: float, at_ms: float) -> None:
+    def add_step(self, game_id: str, t: int, actions: tuple[int, int], reward: float, at_ms: float,
+                 absent: int = 0) -> None:
         self._queue.put(StepRow(game_id=game_id, t=t, action0=actions[0], action1=actions[1], reward=reward,
-                                at_ms=at_ms))
+                                at_ms=at_ms, absent=absent))
 
     def finish_game(self, game_id: str, status: str, score: float, agent_late_steps: int = 0,
-                    rejected_messages: int = 0, advance: list[tuple[int, int, int]] = ()) -> concurrent.futures.Future:
+                    rejected_messages: int = 0,
+                    advance: list[tuple[int, int, int, bool]] = ()) -> concurrent.futures.Future:
         done = concurrent.futures.Future()
         self._queue.put(_Finish(game_id, status, score, agent_late_steps, rejected_messages, list(advance), done))
         return done
@@ -212,9 +229,10 @@ class Recorder:
                             s.execute(update(GameRecord).where(GameRecord.id == item.game_id).values(
                                 status=item.status, score=item.score, agent_late_steps=item.agent_late_steps,
                                 rejected_messages=item.rejected_messages, ended_at=_now()))
-                            for participant_id, step, to_step in item.advance:  # only from where it stood
+                            for participant_id, step, to_step, finishes in item.advance:  # from where it stood
                                 s.execute(update(Participant).where(Participant.id == participant_id,
-                                                                    Participant.step == step).values(step=to_step))
+                                                                    Participant.step == step).values(
+                                    step=to_step, **({"finished_at": _now()} if finishes else {})))
                         else:
                             s.add(item)
                 written = True

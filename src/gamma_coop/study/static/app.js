@@ -120,12 +120,23 @@ function renderGame(header) {
   playGame(canvas, status, score, time);
 }
 
+// A dropped connection (a network blip, a server restart) is retried with back-off while the participant is told
+// what is happening; the server puts the reconnected page back into its game (or, when the round was lost, starts
+// it again, which the page says). Codes 4403 / 4429: the server refused this session or socket; no retry.
+const RETRY_DELAYS_MS = [250, 500, 1000, 2000, 4000];
+const GIVE_UP_AFTER_MS = 120000;
+
 function playGame(canvas, status, scoreEl, timeEl) {
-  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws/${token}`);
+  const url = `${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws/${token}`;
+  let ws = null;
   let game = null;
   let held = null;
   let repeat = null;
-  const send = (action) => { if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "action", action })); };
+  let ended = false;
+  let lostAt = null;
+  let retries = 0;
+  let noticeUntil = 0;               // a reconnection notice stays this long before the game clears it
+  const send = (action) => { if (ws && ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: "action", action })); };
   const onKeyDown = (e) => {
     if (!(e.key in KEY_ACTIONS)) return;
     e.preventDefault();
@@ -141,17 +152,23 @@ function playGame(canvas, status, scoreEl, timeEl) {
     window.removeEventListener("keyup", onKeyUp);
     clearInterval(repeat);
   };
-  ws.onmessage = (event) => {
+  const onMessage = (event) => {
     const msg = JSON.parse(event.data);
     if (msg.type === "start") {
+      retries = 0;
       game = { layout: msg.layout, seat: msg.seat, tick: msg.tick_ms };
       clearInterval(repeat);
       repeat = setInterval(() => { if (held !== null) send(held); }, msg.tick_ms);
       draw(canvas, game, msg.state);
       showState(msg.state);
-      countdown(status, msg.countdown_s);
+      if (lostAt !== null) {
+        status.textContent = msg.state.t === 0 ? "Reconnected. The round was lost and starts again from the beginning."
+          : "Reconnected: the round goes on.";
+        lostAt = null;
+        noticeUntil = performance.now() + 4000;
+      } else countdown(status, msg.countdown_s);
     } else if (msg.type === "state" && game) {
-      status.textContent = "";
+      if (performance.now() > noticeUntil) status.textContent = "";
       draw(canvas, game, msg);
       showState(msg);
     } else if (msg.type === "wait") {
@@ -159,6 +176,7 @@ function playGame(canvas, status, scoreEl, timeEl) {
     } else if (msg.type === "error") {
       status.textContent = msg.error;
     } else if (msg.type === "end") {
+      ended = true;
       cleanup();
       ws.close();
       status.textContent = msg.status === "complete" ? `Round over: you scored ${msg.score} points together.`
@@ -166,7 +184,31 @@ function playGame(canvas, status, scoreEl, timeEl) {
       setTimeout(load, msg.status === "complete" ? 1500 : 3000);
     }
   };
-  ws.onclose = () => cleanup();
+  const onClose = (event) => {
+    if (ended) return;
+    if (event.code === 4403 || event.code === 4429) {
+      cleanup();
+      status.textContent = event.reason || "The server refused this connection. Please reload the page.";
+      return;
+    }
+    const now = performance.now();
+    if (lostAt === null) lostAt = now;
+    if (now - lostAt > GIVE_UP_AFTER_MS) {
+      cleanup();
+      status.textContent = "The connection could not be restored. Please reload the page to continue.";
+      return;
+    }
+    const delay = RETRY_DELAYS_MS[Math.min(retries++, RETRY_DELAYS_MS.length - 1)];
+    status.textContent = `Connection lost: reconnecting in ${(delay / 1000).toFixed(1)} s… ` +
+      "(while you are away your chef stands still)";
+    setTimeout(connect, delay);
+  };
+  function connect() {
+    ws = new WebSocket(url);
+    ws.onmessage = onMessage;
+    ws.onclose = onClose;
+  }
+  connect();
   function showState(s) {
     scoreEl.textContent = String(s.score);
     timeEl.textContent = s.left_s.toFixed(0);
@@ -195,7 +237,7 @@ function draw(canvas, game, state) {
   const ctx = canvas.getContext("2d");
   for (let y = 0; y < height; y++) for (let x = 0; x < width; x++) drawTerrain(ctx, grid[y][x], x * tile, y * tile, tile);
   for (const [x, y, kind, onions, tomatoes, tick, cookTime, inPot] of state.objects) {
-    if (inPot) drawPotContents(ctx, x * tile, y * tile, tile, onions, tomatoes, tick, cookTime);
+    if (inPot) drawPotContents(ctx, x * tile, y * tile, tile, onions, tomatoes, tick, cookTime, game.tick);
     else drawItem(ctx, kind, (x + 0.5) * tile, (y + 0.5) * tile, tile * 0.32, onions, tomatoes);
   }
   state.players.forEach((p, i) => drawChef(ctx, p, tile, CHEF_COLORS[i], i === game.seat));
@@ -252,7 +294,7 @@ function drawItem(ctx, kind, cx, cy, r, onions = 0, tomatoes = 0) {
   }
 }
 
-function drawPotContents(ctx, px, py, t, onions, tomatoes, tick, cookTime) {
+function drawPotContents(ctx, px, py, t, onions, tomatoes, tick, cookTime, tickMs) {
   const cx = px + t / 2, cy = py + t / 2;
   const items = [...Array(onions).fill(ONION), ...Array(tomatoes).fill(TOMATO)];
   if (tick >= 0) {  // cooking or ready: soup fills the pot, a bar shows the progress
@@ -262,7 +304,9 @@ function drawPotContents(ctx, px, py, t, onions, tomatoes, tick, cookTime) {
     roundRect(ctx, px + t * 0.1, py + t * 0.8, t * 0.8, t * 0.12, 3, "#333");
     roundRect(ctx, px + t * 0.1, py + t * 0.8, t * 0.8 * frac, t * 0.12, 3, ready ? "#3cb043" : "#f0b429");
     ctx.fillStyle = "#fff"; ctx.font = `bold ${Math.round(t * 0.2)}px sans-serif`; ctx.textAlign = "center"; ctx.textBaseline = "middle";
-    ctx.fillText(ready ? "✓" : String(cookTime - tick), cx, cy);
+    // seconds left, not ticks: what a participant can plan with
+    const secondsLeft = Math.ceil((cookTime - tick) * tickMs / 1000);
+    ctx.fillText(ready ? "✓" : `${secondsLeft}s`, cx, cy);
   }
   items.forEach((kind, i) => drawItem(ctx, kind, cx + (i - (items.length - 1) / 2) * t * 0.2, py + t * 0.14, t * 0.09));
 }
