@@ -135,3 +135,30 @@ def test_a_game_at_the_real_tick(tmp_path, browser):
     assert abs(np.median(intervals) - 150) < 10 and abs(at[-1] - 39 * 150) < 150   # on schedule, no drift
     assert (np.array([s.action0 for s in rows["steps"]]) != 4).sum() >= 10
     assert (ARTIFACTS / "study_game.png").stat().st_size > 10_000
+
+
+def test_a_dropped_connection_is_retried_and_the_participant_is_told(tmp_path, browser):
+    """The server dies mid-round: the page says it is reconnecting (no frozen clock), and once the server is
+    back the round starts again, which the page says; the game then plays on to its end."""
+    data = study_data(tmp_path / "study.db", tick_ms=100, horizon=600, countdown_s=0)
+    for key in ("consent", "instructions", "practice", "attention", "final"):
+        data.pop(key)
+    data["rounds"].update(agents=["random"], survey=False)
+    server = ServerProcess(_toml(data, tmp_path / "study.toml")).start()
+    try:
+        page = browser.new_page()
+        page.goto(f"{server.url}/join?pid=reconnect")
+        page.wait_for_function("document.querySelector('canvas#game') && Number("
+                               "document.getElementById('time-left').textContent) < 58", timeout=20_000)
+        server.kill()                                          # as a crash or a network cut looks to the page
+        page.wait_for_function("document.getElementById('status').textContent.includes('reconnecting')",
+                               timeout=10_000)
+        server.start()                                         # the same port; the cut game is marked incomplete
+        page.wait_for_function("document.getElementById('status').textContent.includes('Reconnected')",
+                               timeout=60_000)
+        assert "starts again" in page.inner_text("#status")
+        page.wait_for_function("Number(document.getElementById('time-left').textContent) < 59", timeout=10_000)
+    finally:
+        server.kill()
+    statuses = sorted(g.status for g in database_rows(f"sqlite:///{tmp_path / 'study.db'}")["games"])
+    assert statuses == ["incomplete", "running"]               # the first cut, the second being played
