@@ -23,6 +23,11 @@ def test_collect_bc_vae_finetune_eval(tmp_path):
                             "--out", str(tmp_path / "bc")])
     assert r.exit_code == 0, r.output
     assert json.loads((tmp_path / "bc" / "manifest.json").read_text())["method"] == "bc"
+    before = (pop / "manifest.json").read_bytes()
+    for out in (tmp_path / "bc", pop):  # a second run, or another artifact in --out: refused, nothing replaced
+        r = runner.invoke(app, ["train", "bc", "--data", str(data), "--max-epochs", "1", "--out", str(out)])
+        assert r.exit_code == 2 and "already holds" in r.output, r.output
+    assert (pop / "manifest.json").read_bytes() == before
     r = runner.invoke(app, ["train", "vae", "--data", str(data), "--epochs", "2", "--kl-target", "150",
                             "--beta-schedule", "linear", "--beta-end", "0.5", "--out", str(tmp_path / "vae")])
     assert r.exit_code == 0, r.output

@@ -152,8 +152,11 @@ class Overcooked:
 
     def step(self, key: jax.Array, state: State, actions: jax.Array):
         """Advance one step. Returns (state, sparse team reward, info); `key` is unused (the game is
-        deterministic) and kept so the signature matches stochastic environments."""
+        deterministic) and kept so the signature matches stochastic environments. `actions`: one integer in
+        0..5 per player. Called eagerly, anything else is refused with a ValueError (`check_actions`); under
+        jit the values are not known while tracing, so there nothing is checked and nothing is slowed."""
         del key
+        check_actions(actions)
         actions = jnp.asarray(actions, jnp.int32)
         cells = jnp.arange(self.num_cells)
         idle = state.tick < 0
@@ -363,6 +366,17 @@ class Overcooked:
         own_pos = state.pos.astype(jnp.float32)
         return jnp.stack([jnp.concatenate([blocks[0], blocks[1], rel, own_pos[0]]),
                           jnp.concatenate([blocks[1], blocks[0], -rel, own_pos[1]])])
+
+
+def check_actions(actions) -> None:
+    """Refuse what is not a pair of integer actions in 0..5, where the values are known (not a tracer): the
+    jitted step would read -1 as an orientation and 6, 7 as no-ops."""
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(actions)):
+        return
+    a = np.asarray(actions)
+    if a.shape != (2,) or not np.issubdtype(a.dtype, np.integer) or a.min() < 0 or a.max() >= NUM_ACTIONS:
+        raise ValueError(f"actions must be two integers in 0..{NUM_ACTIONS - 1} (one per player), got "
+                         f"{a.tolist() if a.size <= 8 else a.shape} of dtype {a.dtype}")
 
 
 def example_obs(layout: str, encoding: str) -> jax.Array:
