@@ -51,12 +51,20 @@ def test_layout_by_path(tmp_path):
     ("{'grid': 'XPXXX\\n1X2 D\\nXXXXX'}", "edge"),
     ("{'grid': 'XPXXX\\nO12 D\\nXXXXX', 'start_all_orders': [{'ingredients': ['fish']}]}", "recipe"),
     ("{'grid': 'XPXXX\\nO12 D\\nXXXXX', 'onion_value': 3}", "together"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'cook_time': 99999999999}", "cook time 99999999999"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'delivery_reward': 1e999}", "value inf"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'order_bonus': 'lots'}", "'order_bonus' must be a number"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'recipe_times': 5, 'start_all_orders': [{'ingredients': ['onion']}]}",
+     "one entry per order"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'rew_shaping_params': {'PLACEMENT_IN_POT_REW': 'x', "
+     "'DISH_PICKUP_REWARD': 3, 'SOUP_PICKUP_REWARD': 5}}", "rew_shaping_params"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'start_state': {'players': []}}", "start_state"),
 ])
 def test_malformed_layout_names_file_and_problem(tmp_path, text, problem):
     path = tmp_path / "bad.layout"
     path.write_text(text)
     with pytest.raises(LayoutError) as err:
-        load_layout(path)
+        Overcooked(str(path))  # parsed, then built (a start state is read by the game)
     assert str(path) in str(err.value) and problem in str(err.value)
 
 

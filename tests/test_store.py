@@ -1,3 +1,6 @@
+import json
+from pathlib import Path
+
 import jax
 import numpy as np
 import pytest
@@ -68,3 +71,68 @@ def test_save_is_atomic(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         save_trajectories(path, _trajectories(2))
     assert path.read_bytes() == before
+
+
+def _altered(tmp_path, name: str, change) -> Path:
+    """A valid file whose arrays (a dict, header decoded as JSON under "header") `change` alters in place."""
+    path = save_trajectories(tmp_path / "ok.npz", _trajectories(1, steps=5))
+    with np.load(path) as archive:
+        arrays = {k: archive[k] for k in archive.files}
+    arrays["header"] = json.loads(arrays["header"].tobytes().decode())
+    change(arrays)
+    arrays["header"] = np.frombuffer(json.dumps(arrays["header"]).encode(), np.uint8)
+    out = tmp_path / name
+    np.savez(out, **arrays)
+    return out
+
+
+def _set(key, value):
+    def change(arrays):
+        arrays[key] = value(arrays[key]) if callable(value) else value
+    return change
+
+
+def _meta(field, value):
+    def change(arrays):
+        arrays["header"]["trajectories"][0][field] = value
+    return change
+
+
+ALTERED = {  # what the store said would fail on load, and now does, each with its message
+    "negative_length": (_set("lengths", lambda a: np.where(np.arange(len(a)) == 0, -5, a + 5)), "negative"),
+    "player_off_grid": (_set("start0.pos", lambda a: np.full_like(a, 40)), "outside the"),
+    "player_in_a_wall": (_set("start0.pos", lambda a: np.zeros_like(a)), "not on a floor cell"),
+    "float_actions": (_set("actions", lambda a: a.astype(np.float32) + 0.5), "'actions'"),
+    "unknown_layout": (_meta("layout", "no_such_kitchen"), "no_such_kitchen"),
+    "unknown_dynamics": (_meta("dynamics", "sideways"), "sideways"),
+    "header_a_list": (_set("header", [1, 2, 3]), "header is a list"),
+    "no_count": (lambda a: a["header"].pop("count"), "count"),
+    "no_trajectories": (lambda a: a["header"].pop("trajectories"), "count"),
+    "no_actions": (lambda a: a.pop("actions"), "'actions'"),
+    "soup_of_five": (_set("start0.soup", lambda a: np.full_like(a, 5)), "ingredients"),
+    "nan_rewards": (_set("rewards", lambda a: np.full_like(a, np.nan)), "not finite"),
+}
+
+
+@pytest.mark.parametrize("name", ALTERED)
+def test_an_altered_file_is_refused_with_what_is_wrong(tmp_path, name):
+    change, message = ALTERED[name]
+    path = _altered(tmp_path, f"{name}.npz", change)
+    with pytest.raises(TrajectoryFileError, match=message):
+        load_trajectories(path)
+
+
+def test_a_single_array_renamed_npz_is_refused(tmp_path):
+    np.save(tmp_path / "arr.npy", np.zeros(3))
+    (tmp_path / "arr.npy").rename(tmp_path / "arr.npz")
+    with pytest.raises(TrajectoryFileError, match=r"\.npy"):
+        load_trajectories(tmp_path / "arr.npz")
+
+
+def test_start_positions_that_do_not_fit_the_layout_are_refused():
+    env = Overcooked("cramped_room")
+    for positions, message in (([[1, 1], [1, 1]], "one cell"), ([[0, 0], [1, 2]], "floor"),
+                               ([[9, 9], [1, 2]], "outside"), ([[1.5, 1], [1, 2]], "integer")):
+        with pytest.raises(ValueError, match=message):
+            env.initial_state(positions)
+    assert env.state_problems(env.initial_state([[1, 1], [3, 2]])) == []

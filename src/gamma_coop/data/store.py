@@ -80,6 +80,9 @@ def save_trajectories(path: str | Path, trajectories: list[Trajectory], extra: d
 
 
 def load_trajectories(path: str | Path) -> list[Trajectory]:
+    """Every trajectory of a file written by `save_trajectories`. A file that is not one, truncated, or altered
+    (sizes, actions, lengths, layouts, dynamics or start states that no game makes) is refused with one
+    TrajectoryFileError naming the file and the problem."""
     path = Path(path)
 
     def fail(problem):
@@ -87,39 +90,76 @@ def load_trajectories(path: str | Path) -> list[Trajectory]:
 
     if not path.is_file():
         fail("no such trajectory file")
+    unreadable = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError)
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        archive = np.load(path, allow_pickle=False)
+    except unreadable as err:
+        fail(f"not a readable trajectory file, truncated or corrupt ({err.__class__.__name__}: {err})")
+    if not isinstance(archive, np.lib.npyio.NpzFile):  # a .npy (one array) under another name
+        fail("a single array (.npy), not a trajectory archive (.npz)")
+    try:
+        with archive:
             data = {k: archive[k] for k in archive.files}
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as err:
+    except unreadable as err:
         fail(f"not a readable trajectory file, truncated or corrupt ({err.__class__.__name__}: {err})")
     if "header" not in data:
         fail("no header: not a trajectory file")
+    strays = [k for k, v in data.items() if not isinstance(v, np.ndarray)]
+    if strays:
+        fail(f"members that are not arrays: {strays[:3]}")
     try:
         header = json.loads(data["header"].tobytes().decode())
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         fail(f"corrupt header ({err})")
+    if not isinstance(header, dict):
+        fail(f"the header is a {type(header).__name__}, not an object")
     if header.get("schema_version") != SCHEMA_VERSION:
         fail(f"schema version {header.get('schema_version')} (this code reads version {SCHEMA_VERSION})")
-    count = header["count"]
-    lengths = data.get("lengths")
-    if lengths is None or len(lengths) != count or len(header["trajectories"]) != count \
-            or data["actions"].shape != (int(lengths.sum()), 2) or data["rewards"].shape != (int(lengths.sum()),):
+    count, metas = header.get("count"), header.get("trajectories")
+    if not isinstance(count, int) or isinstance(count, bool) or count < 1 or not isinstance(metas, list) \
+            or len(metas) != count or not all(isinstance(m, dict) for m in metas):
+        fail("the header's count and trajectory list are missing or do not match")
+    arrays = {}
+    for name, kind, ndim in (("actions", "i", 2), ("rewards", "f", 1), ("lengths", "i", 1), ("group", "i", 1),
+                             ("row", "i", 1)):
+        a = data.get(name)
+        if a is None or a.dtype.kind not in (kind, "u" if kind == "i" else kind) or a.ndim != ndim:
+            fail(f"array {name!r} missing or of the wrong kind (truncated or altered file)")
+        arrays[name] = a
+    lengths = arrays["lengths"]
+    if len(lengths) != count or len(arrays["group"]) != count or len(arrays["row"]) != count or lengths.min() < 0:
+        fail("lengths, groups or rows do not match the header, or a length is negative")
+    if arrays["actions"].shape != (int(lengths.sum()), 2) or arrays["rewards"].shape != (int(lengths.sum()),):
         fail("array sizes do not match the header (truncated or altered file)")
-    if np.any(data["actions"] < 0) or np.any(data["actions"] >= 6):
+    if np.any(arrays["actions"] < 0) or np.any(arrays["actions"] >= 6):
         fail("actions outside 0..5")
+    if not np.all(np.isfinite(arrays["rewards"])):
+        fail("rewards that are not finite")
     offsets = np.concatenate([[0], np.cumsum(lengths)])
+    games: dict[tuple, Overcooked] = {}
     out = []
-    for i, meta in enumerate(header["trajectories"]):
-        g, r = int(data["group"][i]), int(data["row"][i])
+    for i, meta in enumerate(metas):
+        layout, dynamics = meta.get("layout"), meta.get("dynamics")
+        if not isinstance(layout, str) or dynamics not in ("old", "new"):
+            fail(f"trajectory {i}: layout {layout!r} / dynamics {dynamics!r} are not a layout name and old | new")
+        if (layout, dynamics) not in games:
+            try:
+                games[layout, dynamics] = Overcooked(layout, dynamics)
+            except ValueError as err:  # LayoutError included: an unknown layout, or one these dynamics cannot play
+                fail(f"trajectory {i}: {err}")
+        g, r = int(arrays["group"][i]), int(arrays["row"][i])
         try:
             start = State(**{f: data[f"start{g}.{f}"][r] for f in _STATE_FIELDS})
-        except KeyError as err:
-            fail(f"missing start-state array {err}")
+        except (KeyError, IndexError) as err:
+            fail(f"trajectory {i}: missing start-state array {err}")
+        problems = games[layout, dynamics].state_problems(start)
+        if problems:
+            fail(f"trajectory {i}: its start state does not fit {layout}: {'; '.join(problems)}")
         meta = dict(meta)
-        layout, dynamics = meta.pop("layout"), meta.pop("dynamics")
+        del meta["layout"], meta["dynamics"]
         out.append(Trajectory(layout=layout, dynamics=dynamics, start=start,
-                              actions=data["actions"][offsets[i]:offsets[i + 1]],
-                              rewards=data["rewards"][offsets[i]:offsets[i + 1]], meta=meta))
+                              actions=arrays["actions"][offsets[i]:offsets[i + 1]],
+                              rewards=arrays["rewards"][offsets[i]:offsets[i + 1]], meta=meta))
     return out
 
 

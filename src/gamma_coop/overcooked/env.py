@@ -86,7 +86,14 @@ class Overcooked:
         self._walls = jnp.asarray(walls.reshape(self.num_cells, 4))
 
         if layout.start_state is not None:
-            self._layout_start = state_from_oai_dict(self, layout.start_state)
+            try:
+                self._layout_start = state_from_oai_dict(self, layout.start_state)
+            except (KeyError, TypeError, ValueError, IndexError, AttributeError) as err:
+                raise L.LayoutError(f"{layout.source}: 'start_state' is not a state of this layout "
+                                    f"({err.__class__.__name__}: {err})") from None
+            problems = self.state_problems(self._layout_start)
+            if problems:
+                raise L.LayoutError(f"{layout.source}: 'start_state' does not fit the grid: {'; '.join(problems)}")
         else:
             self._layout_start = None
 
@@ -108,6 +115,11 @@ class Overcooked:
         """The layout's standard start: players on their start cells facing north, empty hands and pots."""
         if self._layout_start is not None and positions is None:
             return self._layout_start
+        if positions is not None:
+            problems = self.position_problems(np.asarray(positions))
+            if problems:
+                raise ValueError(f"start positions {np.asarray(positions).tolist()} do not fit layout "
+                                 f"{self.layout.name!r}: {'; '.join(problems)}")
         positions = jnp.asarray(self.layout.start_positions if positions is None else positions, jnp.int32)
         n = self.num_cells
         return State(pos=positions, dir=jnp.zeros(2, jnp.int32), held=jnp.zeros(2, jnp.int32),
@@ -115,6 +127,42 @@ class Overcooked:
                      soup=jnp.zeros((n, 2), jnp.int32), tick=jnp.full(n, -1, jnp.int32),
                      timestep=jnp.zeros((), jnp.int32), all_orders=jnp.asarray(self.layout.all_orders),
                      bonus_orders=jnp.asarray(self.layout.bonus_orders))
+
+    def position_problems(self, pos: np.ndarray) -> list[str]:
+        """Why (x, y) player positions [2, 2] cannot be a state of this layout (empty: they can)."""
+        if pos.shape != (2, 2) or not np.issubdtype(pos.dtype, np.integer):
+            return [f"positions must be two integer (x, y) pairs, got shape {pos.shape} of {pos.dtype}"]
+        problems = []
+        for i, (x, y) in enumerate(pos.tolist()):
+            if not (0 <= x < self.width and 0 <= y < self.height):
+                problems.append(f"player {i} at {(x, y)} is outside the {self.width} x {self.height} grid")
+            elif self.layout.terrain[y, x] != L.FLOOR:
+                problems.append(f"player {i} at {(x, y)} is not on a floor cell")
+        if not problems and pos[0].tolist() == pos[1].tolist():
+            problems.append("both players on one cell")
+        return problems
+
+    def state_problems(self, state: State) -> list[str]:
+        """Why `state` (concrete, unbatched) cannot be a state of this game: shapes, positions, orientations,
+        objects, soups (empty: it can). For data read from files; play never makes such states."""
+        n = self.num_cells
+        shapes = {"pos": (2, 2), "dir": (2,), "held": (2,), "held_soup": (2, 2), "obj": (n,), "soup": (n, 2),
+                  "tick": (n,), "timestep": (), "all_orders": (4, 4), "bonus_orders": (4, 4)}
+        values = {f: np.asarray(getattr(state, f)) for f in shapes}
+        wrong = [f"{f} has shape {v.shape}, not {shapes[f]}" for f, v in values.items() if v.shape != shapes[f]]
+        if wrong:
+            return wrong
+        problems = self.position_problems(values["pos"])
+        if values["dir"].min() < 0 or values["dir"].max() > 3:
+            problems.append(f"orientations {values['dir'].tolist()} outside 0..3")
+        for f in ("held", "obj"):
+            if values[f].min() < NOTHING or values[f].max() > SOUP:
+                problems.append(f"{f} has object codes outside {NOTHING}..{SOUP}")
+        if values["soup"].min() < 0 or values["soup"].sum(-1).max() > L.MAX_INGREDIENTS:
+            problems.append(f"a soup with a negative count or more than {L.MAX_INGREDIENTS} ingredients")
+        if values["tick"].min() < -1 or int(values["timestep"]) < 0:
+            problems.append("a cooking tick below -1 or a negative timestep")
+        return problems
 
     def reset(self, key: jax.Array) -> State:
         if not self.random_start_pos and self.random_object_prob == 0.0:

@@ -9,6 +9,7 @@ the featurized observation) is computed here once, in numpy.
 from __future__ import annotations
 
 import ast
+import math
 import re
 import dataclasses
 import itertools
@@ -117,7 +118,7 @@ def parse_layout(text: str, name: str = "custom", source: str = "<string>") -> L
     try:
         # order_bonus may be written float('inf') (tutorial_3); everything else is a plain literal
         spec = ast.literal_eval(re.sub(r"float\(\s*['\"]inf['\"]\s*\)", "1e999", text))
-    except (SyntaxError, ValueError) as err:
+    except (SyntaxError, ValueError, TypeError, MemoryError, RecursionError) as err:
         fail(f"not a Python dict literal ({err.__class__.__name__}: {err})")
     if not isinstance(spec, dict):
         fail("the file must hold one dict literal")
@@ -179,18 +180,31 @@ def parse_layout(text: str, name: str = "custom", source: str = "<string>") -> L
 
     value, time = _recipe_tables(spec, orders, fail)
     shaping = spec.get("rew_shaping_params") or BASE_REW_SHAPING_PARAMS
-    if not isinstance(shaping, dict) or not all(k in shaping for k in
+    if not isinstance(shaping, dict) or not all(_is_number(shaping.get(k), limit=REWARD_LIMIT) for k in
                                                 ("PLACEMENT_IN_POT_REW", "DISH_PICKUP_REWARD", "SOUP_PICKUP_REWARD")):
         fail("'rew_shaping_params' must be None or a dict with PLACEMENT_IN_POT_REW, DISH_PICKUP_REWARD, "
-             "SOUP_PICKUP_REWARD")
+             f"SOUP_PICKUP_REWARD, each a number of size at most {REWARD_LIMIT:g}")
+    order_bonus = spec.get("order_bonus", 2)
+    if not (_is_number(order_bonus, limit=REWARD_LIMIT) or order_bonus == float("inf")):
+        fail(f"'order_bonus' must be a number (or float('inf')), not {order_bonus!r}")
     start_state = spec.get("start_state")
     if start_state is not None and not isinstance(start_state, dict):
         fail("'start_state' must be a state dict")
     return Layout(name=name, source=source, grid=tuple("".join(" " if c.isdigit() else c for c in r) for r in rows),
                   terrain=terrain, start_positions=np.array([starts[k] for k in sorted(starts)], dtype=np.int32),
                   all_orders=all_orders, bonus_orders=bonus_orders, recipe_value=value, recipe_time=time,
-                  order_bonus=spec.get("order_bonus", 2), shaping=dict(shaping), start_state=start_state,
+                  order_bonus=order_bonus, shaping=dict(shaping), start_state=start_state,
                   spec=spec)
+
+
+REWARD_LIMIT = 1e6          # rewards and shaping in a layout file: beyond this, a typo (and int32 overflows)
+COOK_TIME_LIMIT = 100_000   # ticks
+
+
+def _is_number(x, limit: float, integer: bool = False) -> bool:
+    """A finite int (or float, unless `integer`) of size at most `limit`; bools are not numbers here."""
+    kinds = int if integer else (int, float)
+    return isinstance(x, kinds) and not isinstance(x, bool) and math.isfinite(x) and abs(x) <= limit
 
 
 def _recipe_tables(spec: dict, orders: list, fail) -> tuple[np.ndarray, np.ndarray]:
@@ -206,7 +220,7 @@ def _recipe_tables(spec: dict, orders: list, fail) -> tuple[np.ndarray, np.ndarr
     mappings = {}
     for key in ("recipe_values", "recipe_times"):
         if key in spec:
-            if not orders or len(spec[key]) != len(orders):
+            if not orders or not isinstance(spec[key], (list, tuple)) or len(spec[key]) != len(orders):
                 fail(f"'{key}' needs one entry per order in 'start_all_orders'")
             mappings[key] = dict(zip(orders, spec[key]))
 
@@ -229,8 +243,9 @@ def _recipe_tables(spec: dict, orders: list, fail) -> tuple[np.ndarray, np.ndarr
             c = spec["onion_time"] * o + spec["tomato_time"] * t
         else:
             c = 20
-        if not isinstance(v, (int, float)) or not isinstance(c, int) or c < 0:
-            fail(f"recipe {(o, t)}: value {v!r} / cook time {c!r} are not valid numbers")
+        if not _is_number(v, limit=REWARD_LIMIT) or not _is_number(c, limit=COOK_TIME_LIMIT, integer=True) or c < 0:
+            fail(f"recipe {(o, t)}: value {v!r} / cook time {c!r} are not valid numbers (a value of size at most "
+                 f"{REWARD_LIMIT:g}, a cook time of 0..{COOK_TIME_LIMIT} ticks)")
         value[o, t], time[o, t] = v, c
     return value, time
 
