@@ -51,3 +51,29 @@ def test_python_m_lists_every_command_of_every_group():
         for sub in getattr(command, "commands", {}):  # a group: its help lists each of its commands
             r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "200"})
             assert f" {sub} " in r.output, (name, sub)
+
+
+def test_paths_that_look_like_markup_print_as_written_and_ports_are_checked(tmp_path):
+    weird = tmp_path / "[/x]:x:[bold]"
+    r = runner.invoke(app, ["train", "vae", "--data", str(weird / "d.npz"), "--out", str(tmp_path / "v")])
+    assert r.exit_code == 2 and "[/x]:x:[bold]" in _err(r) and "MarkupError" not in _err(r)
+    r = runner.invoke(app, ["play", "--port", "99999"])
+    assert r.exit_code == 2 and "65535" in _err(r)
+
+
+def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "sp"
+    process = subprocess.Popen([sys.executable, "-m", "gamma_coop.cli", "train", "selfplay", "--seeds", "1",
+                                "--steps", "2000000", "--out", str(out)], stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    deadline = time.monotonic() + 240
+    while not any(out.rglob("checkpoint*.npz")) and time.monotonic() < deadline:  # the first call is done
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode != 0
+    assert "interrupted" in stderr and "--resume" in stderr, stderr[-500:]

@@ -71,6 +71,21 @@ def test_save_is_atomic(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         save_trajectories(path, _trajectories(2))
     assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["t.npz"]  # no temporary file left behind
+
+
+def test_an_atomic_write_that_fails_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import os
+
+    from gamma_coop.artifacts import atomic_write_bytes
+    atomic_write_bytes(tmp_path / "a.json", b"old")
+
+    def full(fd):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(OSError, match="No space"):
+        atomic_write_bytes(tmp_path / "a.json", b"new")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.json"] and (tmp_path / "a.json").read_bytes() == b"old"
 
 
 def _altered(tmp_path, name: str, change) -> Path:

@@ -5,6 +5,7 @@ and prints; the library is imported inside the commands, so `gamma --help` stays
 from __future__ import annotations
 
 import os
+import signal
 from pathlib import Path
 from typing import Optional
 
@@ -36,11 +37,23 @@ def compilation_cache_dir(environ) -> Optional[Path]:
     return Path(environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gamma-coop" / "xla"
 
 
+def _interrupted(signum, frame):
+    # Ctrl-C: say what happened and what was kept before the usual exit (checkpoints are written atomically)
+    from gamma_coop.cli.common import err_console
+    err_console.print("\n[yellow]interrupted[/]: finished stages and checkpoints are kept; run the same command "
+                      "with --resume to continue where it stopped")
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    raise KeyboardInterrupt
+
+
 @app.callback()
 def _keep_compiled_programs(ctx: typer.Context):
     # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
     # cache keys on the program, so results are unchanged. Not for benchmarks: they report compile times.
     # Set in the environment, which JAX reads when first imported: commands that never use JAX do not import it.
+    if ctx.invoked_subcommand in ("run", "grid", "train", "data", "vae"):  # the commands that can resume
+        previous = signal.signal(signal.SIGINT, _interrupted)
+        ctx.call_on_close(lambda: signal.signal(signal.SIGINT, previous))
     path = compilation_cache_dir(os.environ)
     if path is not None and ctx.invoked_subcommand != "bench":
         os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)

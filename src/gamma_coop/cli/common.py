@@ -10,10 +10,12 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160)
-err_console = Console(stderr=True, soft_wrap=True)
+# no emoji codes: ":x:" in a path or a layout name prints as written
+console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160, emoji=False)
+err_console = Console(stderr=True, soft_wrap=True, emoji=False)
 
 LAYOUT = typer.Option("cramped_room", help="layout name or .layout path")
 PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | paper (the paper's networks and sizes)")
@@ -25,7 +27,8 @@ JSON_OUT = typer.Option(None, "--json", help="also write the records as JSON")
 
 
 def fail(message: str) -> None:
-    err_console.print(f"[bold red]error:[/] {message}")
+    # escaped: a path or a value in the message may look like rich markup ("[/x]"), which must print as written
+    err_console.print(f"[bold red]error:[/] {escape(str(message))}")
     raise typer.Exit(2)
 
 

@@ -115,7 +115,7 @@ class Overcooked:
         """The layout's standard start: players on their start cells facing north, empty hands and pots."""
         if self._layout_start is not None and positions is None:
             return self._layout_start
-        if positions is not None:
+        if positions is not None and not _traced(positions):  # given by a caller (reset draws them in jit)
             problems = self.position_problems(np.asarray(positions))
             if problems:
                 raise ValueError(f"start positions {np.asarray(positions).tolist()} do not fit layout "
@@ -416,10 +416,15 @@ class Overcooked:
                           jnp.concatenate([blocks[1], blocks[0], -rel, own_pos[1]])])
 
 
+def _traced(x) -> bool:
+    """Whether `x` holds values unknown until run time (inside jit or vmap)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(x))
+
+
 def check_actions(actions) -> None:
     """Refuse what is not a pair of integer actions in 0..5, where the values are known (not a tracer): the
     jitted step would read -1 as an orientation and 6, 7 as no-ops."""
-    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(actions)):
+    if _traced(actions):
         return
     a = np.asarray(actions)
     if a.shape != (2,) or not np.issubdtype(a.dtype, np.integer) or a.min() < 0 or a.max() >= NUM_ACTIONS:

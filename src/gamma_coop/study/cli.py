@@ -99,7 +99,7 @@ def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: 
 @study_app.command("serve")
 def serve(config: Path = typer.Option(..., help="the study's TOML config"),
           host: str = typer.Option("127.0.0.1", help="address to listen on"),
-          port: int = typer.Option(8000, help="port to listen on"),
+          port: int = typer.Option(8000, min=1, max=65535, help="port to listen on"),
           status_every: float = typer.Option(30.0, help="seconds between status lines (0: none)")):
     """Serve the study: participants start at /join (or an admin invite link); admins at /admin."""
     cfg = _config(config)
@@ -172,7 +172,7 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. p
                                    "scripted:random, scripted:stay"),
          layout: str = typer.Option("cramped_room", help="layout name"),
          host: str = typer.Option("127.0.0.1", help="address to listen on"),
-         port: int = typer.Option(8000, help="port to listen on"),
+         port: int = typer.Option(8000, min=1, max=65535, help="port to listen on"),
          tick_ms: int = typer.Option(150, help="milliseconds per step"),
          horizon: int = typer.Option(400, help="steps in the game"),
          open_browser: bool = typer.Option(True, "--open/--no-open", help="open the game in the browser"),
