@@ -72,6 +72,10 @@ def test_grid_report_has_every_layout_and_the_across_layout_line(tmp_path):
     assert "| FCP+GAMMA > FCP | heldout | **2 of 3** | cramped_room, multi_strategy_counter |" in md
     assert "| FCP+GAMMA > FCP | bc_test | **1 of 2** | cramped_room |" in md
     assert (tmp_path / "figures" / "layouts_bc_test.png").is_file()
+    import numpy as np
+    fcp = grid_document()["layouts"][0]["methods"]["FCP"]["final"]
+    sds = " | ".join(f"{np.std(fcp[p], ddof=1):.1f}" for p in ("bc_test", "heldout"))
+    assert f"| cramped_room | FCP | {sds} |" in md  # the seed-to-seed spread
     assert report.read_text().count("data:image/png;base64") == 2
 
 

@@ -16,9 +16,12 @@ import mimetypes
 import os
 from pathlib import Path
 
+import numpy as np
+
 from gamma_coop.evaluation import plots
 from gamma_coop.evaluation.coverage import TABLE_HEADERS, table_rows
-from gamma_coop.evaluation.stats import ALPHA, across_layouts, comparisons, exploits_proxy, results_table
+from gamma_coop.evaluation.stats import (ALPHA, across_layouts, comparisons, exploits_proxy, final_values,
+                                         results_table)
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
@@ -114,6 +117,18 @@ def _grid_summary_blocks(grid: dict, out: Path) -> list[Block]:
                          f"Holm-Bonferroni over that layout's hypotheses with that partner, p (Holm) < {ALPHA}."),
                Table(["hypothesis", "partner", "significant on", "layouts"], rows) if rows
                else Paragraph("No hypotheses among these methods.", note=True)]
+    spread = []
+    for results in documents:
+        for name in results["methods"]:
+            cells = []
+            for partner in partners:
+                values = final_values(results, name, partner) if partner in results["partners"] else np.array([])
+                cells.append(Cell(f"{values.std(ddof=1):.1f}" if len(values) > 1 else "n/a"))
+            spread.append([Cell(results["layout"]), Cell(name)] + cells)
+    blocks += [Paragraph("Seed-to-seed spread: the standard deviation over seeds of each seed's final return, how "
+                         "far one seed's number moves on this machine (another machine's floating-point stream "
+                         "moves it as much); a difference of that size from one seed is not evidence."),
+               Table(["layout", "method"] + [f"SD vs {p}" for p in partners], spread)]
     return blocks
 
 
