@@ -81,6 +81,19 @@ def test_soup_can_be_put_on_a_counter_and_stays_done():
 
 
 # ----------------------------------------------------------------------------------------- dispensers
+def test_a_soup_dict_past_its_cook_time_reads_as_finished():
+    """overcooked-ai accepts a cooking tick past the cook time (play never makes one); we read it as ready, so
+    the observation's cook-time-remaining is 0 (not 253 wrapped in uint8) and the soup is picked up as served."""
+    env, s = make(players=[player((2, 1), N_, obj("dish", (2, 1))), player((3, 1))],
+                  objects=[soup((2, 0), 3, 0, 23)])
+    pot = cell(env, 2, 0)
+    assert int(s.tick[pot]) == 20
+    obs = np.asarray(env.lossless_obs(s))
+    assert obs[0, 2, 0, 21] == 1 and obs[0, 2, 0, 20] == 0   # ready, 0 ticks left
+    s, _, _ = step(env, s, INTERACT)
+    assert held(s, 0) == SOUP and s.held_soup[0].tolist() == [3, 0]
+
+
 @pytest.mark.parametrize("pos,orientation,expected", [((1, 1), W_, ONION), ((3, 1), E_, ONION),
                                                       ((1, 2), S_, DISH)])
 def test_dispensers_give_one_to_an_empty_hand(pos, orientation, expected):

@@ -35,8 +35,10 @@ def _soup_from_dict(d: dict, cook_time: np.ndarray) -> tuple[int, int, int]:
         return onions, tomatoes, int(cook_time[onions, tomatoes]) if time >= 20 else int(time)
     names = [i["name"] for i in d.get("_ingredients", [])]
     onions, tomatoes = names.count("onion"), names.count("tomato")
-    tick = d.get("cooking_tick", d.get("_cooking_tick", -1))
-    return onions, tomatoes, int(tick)
+    tick = int(d.get("cooking_tick", d.get("_cooking_tick", -1)))
+    # a tick past the cook time: overcooked-ai accepts such a dict (play never makes one); read it as finished,
+    # as the legacy dicts are, so the soup is ready and its observation says 0 ticks left
+    return onions, tomatoes, min(tick, int(cook_time[onions, tomatoes]))
 
 
 def state_from_oai_dict(env: "Overcooked", d: dict) -> E.State:
