@@ -63,8 +63,19 @@ def test_report_command(played, tmp_path):
     assert "random vs stay" in text and "4 participants; 1 left out" in text
     for key in ("coordination", "adapted", "humanlike", "frustrating"):
         assert (tmp_path / "report" / f"likert_cramped_room_{key}.png").stat().st_size > 5000
+    import csv
+    import json
+    with open(tmp_path / "report" / "answers.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    as_json = json.loads((tmp_path / "report" / "answers.json").read_text())
+    assert len(as_json) == len(rows) and [str(a["answer"]) for a in as_json] == [r["answer"] for r in rows]
+    ratings = [r for r in rows if r["question"] == "coordination"]
+    assert len(ratings) == 6 and {r["attention_passed"] for r in rows} == {"True"}  # the attentive 3 x 2 rounds
+    assert sorted(r["answer"] for r in ratings) == ["1", "1", "1", "5", "5", "5"]
+    assert {r["kind"] for r in rows} >= {"survey", "attention"}
     report = build_report(Database(url), attentive_only=False)
     assert sum(r.n for r in report.scores) == 8
+    assert len([a for a in report.answers if a["question"] == "coordination"]) == 8
     assert {k: int(v.sum()) for k, v in report.likert["cramped_room", "coordination"].items()} == {"random": 4, "stay": 4}
 
 

@@ -47,6 +47,7 @@ class Report:
     by_position: dict[str, list[tuple[int, float, float, int]]]  # layout -> (round, mean, se, n)
     participants: int
     excluded: int
+    answers: list[dict] = dataclasses.field(default_factory=list)  # every answer of the participants reported
 
 
 def build_report(db: Database, attentive_only: bool = True) -> Report:
@@ -79,6 +80,13 @@ def build_report(db: Database, attentive_only: bool = True) -> Report:
         total = len(set(s.scalars(select(Participant.id))))
         answers = s.execute(select(Answer.participant_id, Answer.layout, Answer.agent, Answer.key, Answer.value)
                             .where(Answer.kind == "survey")).all()
+        every = s.execute(select(Answer, Participant.external_id, Participant.attention_passed)
+                          .join(Participant, Participant.id == Answer.participant_id)
+                          .order_by(Answer.participant_id, Answer.step, Answer.key)).all()
+    rows_out = [{"participant": a.participant_id, "pid": pid, "attention_passed": passed, "page": a.step,
+                 "kind": a.kind, "round": a.round, "agent": a.agent, "layout": a.layout, "game": a.game_id,
+                 "question": a.key, "answer": a.value}
+                for a, pid, passed in every if not (attentive_only and a.participant_id in failed)]
     likert: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     for participant, layout, agent, key, value in answers:
         if attentive_only and participant in failed:
@@ -87,7 +95,7 @@ def build_report(db: Database, attentive_only: bool = True) -> Report:
         counts[int(value) - 1] += 1
     by_position = {layout: [(r, *mean_se(x), len(x)) for r, x in sorted(rounds.items())]
                    for layout, rounds in positions.items()}
-    return Report(rows, tests, likert, by_position, total, len(failed) if attentive_only else 0)
+    return Report(rows, tests, likert, by_position, total, len(failed) if attentive_only else 0, rows_out)
 
 
 def likert_figure(counts: dict[str, np.ndarray], question: str, options, path: Path) -> Path:
@@ -158,6 +166,24 @@ def write_report(report: Report, out: Path, title: str) -> Path:
     if report.by_position:
         png = position_figure(report.by_position, out / "score_by_round.png")
         lines += ["## Score by round position", "", f"![score by round]({png.name})", ""]
+    _write_answers(report.answers, out)
+    lines += ["## Every answer", "", f"{len(report.answers)} answers (Likert ratings, free text, consent, the attention "
+              "check) of the participants reported: answers.csv and answers.json beside this file.", ""]
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+ANSWER_COLUMNS = ("participant", "pid", "attention_passed", "page", "kind", "round", "agent", "layout", "game",
+                  "question", "answer")
+
+
+def _write_answers(answers: list[dict], out: Path) -> None:
+    """answers.csv (one row per answer; free text as written, quoted by the csv module) and answers.json."""
+    import csv
+    import json
+    with open(out / "answers.csv", "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, ANSWER_COLUMNS)
+        writer.writeheader()
+        writer.writerows(answers)
+    (out / "answers.json").write_text(json.dumps(answers, indent=1, ensure_ascii=False), encoding="utf-8")
