@@ -57,6 +57,8 @@ def test_paths_that_look_like_markup_print_as_written_and_ports_are_checked(tmp_
     weird = tmp_path / "[/x]:x:[bold]"
     r = runner.invoke(app, ["train", "vae", "--data", str(weird / "d.npz"), "--out", str(tmp_path / "v")])
     assert r.exit_code == 2 and "[/x]:x:[bold]" in _err(r) and "MarkupError" not in _err(r)
+    r = runner.invoke(app, ["train", "selfplay", "--steps", str(10 ** 15), "--out", str(tmp_path / "s")])
+    assert r.exit_code == 2 and not (tmp_path / "s").exists()   # absurd: refused before any work
     r = runner.invoke(app, ["play", "--port", "99999"])
     assert r.exit_code == 2 and "65535" in _err(r)
 
@@ -77,3 +79,4 @@ def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
     _, stderr = process.communicate(timeout=60)
     assert process.returncode != 0
     assert "interrupted" in stderr and "--resume" in stderr, stderr[-500:]
+    assert "2,000,000 env steps become 2,007,040" in stderr  # whole calls of 32 x 128 x 10 steps: said, not silent

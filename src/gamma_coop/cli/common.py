@@ -21,7 +21,8 @@ LAYOUT = typer.Option("cramped_room", help="layout name or .layout path")
 PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | paper (the paper's networks and sizes)")
 SEED = typer.Option(0, help="random seed")
 RESUME = typer.Option(False, help="continue the run in --out from its last checkpoint")
-STEPS = typer.Option(None, min=1, help="env steps per run (default: the preset's)")
+MAX_STEPS = 10 ** 11  # env steps: beyond this a typo (the paper's longest run is 1e8)
+STEPS = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per run (default: the preset's)")
 DATA = typer.Option(..., help="trajectory file, or human:train / human:test (the 2019 trials)")
 JSON_OUT = typer.Option(None, "--json", help="also write the records as JSON")
 
@@ -30,6 +31,14 @@ def fail(message: str) -> None:
     # escaped: a path or a value in the message may look like rich markup ("[/x]"), which must print as written
     err_console.print(f"[bold red]error:[/] {escape(str(message))}")
     raise typer.Exit(2)
+
+
+def note_rounded_steps(ppo) -> None:
+    """Training runs in whole jitted calls: say so when the steps asked for are not a whole number of them."""
+    per_call = ppo.steps_per_update * ppo.updates_per_call
+    if ppo.num_calls * per_call != ppo.total_steps:
+        err_console.print(f"[yellow]note:[/] {ppo.total_steps:,} env steps become {ppo.num_calls * per_call:,} "
+                          f"(training runs in whole calls of {per_call:,} steps)")
 
 
 def progress_bar() -> Progress:

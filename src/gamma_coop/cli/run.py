@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from gamma_coop.cli.common import LAYOUT, PRESET, SEED, check_preset, console, err_console, fail, game
+from gamma_coop.cli.common import LAYOUT, MAX_STEPS, PRESET, SEED, check_preset, console, err_console, fail, game
 
 
 def register(root: typer.Typer) -> None:
@@ -22,8 +22,9 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
             seeds: Optional[int] = typer.Option(None, min=1, help="Cooperator seeds per method (3 quick, 5 paper)"),
             seed: int = SEED, out: Path = typer.Option(Path("runs/gamma"), help="output directory"),
             resume: bool = typer.Option(False, help="continue stages a killed run left unfinished"),
-            cooperator_steps: Optional[int] = typer.Option(None, min=1, help="env steps per Cooperator"),
-            population_steps: Optional[int] = typer.Option(None, min=1, help="env steps per self-play run"),
+            cooperator_steps: Optional[int] = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per Cooperator"),
+            population_steps: Optional[int] = typer.Option(None, min=1, max=MAX_STEPS,
+                                                           help="env steps per self-play run"),
             vae_epochs: Optional[int] = typer.Option(None, min=1, help="VAE epochs"),
             mep_prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling"),
             ha_base: Optional[str] = typer.Option(None, help="the VAE GAMMA-HA fine-tunes: fcp | mep (default: mep "

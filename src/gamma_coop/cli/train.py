@@ -10,8 +10,8 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import (DATA, LAYOUT, PRESET, RESUME, SEED, STEPS, check_preset, console, err_console,
-                                   fail, game, trajectories)
+from gamma_coop.cli.common import (DATA, LAYOUT, MAX_STEPS, PRESET, RESUME, SEED, STEPS, check_preset, console,
+                                   err_console, fail, game, note_rounded_steps, trajectories)
 
 app = typer.Typer(help="Train partners: populations (self-play, FCP, MEP, CoMeDi), BC models, the VAE, Cooperators.",
                   no_args_is_help=True)
@@ -30,6 +30,7 @@ def _population_summary(pop, wall_s: float) -> None:
 def _train(train, job, out: Path, resume: bool):
     """Run a population trainer; a refused or broken run is one error line."""
     from gamma_coop.artifacts import CheckpointError
+    note_rounded_steps(job.ppo)
     start = time.perf_counter()
     try:
         pop = train(job, out, resume=resume, console=err_console)
@@ -101,7 +102,7 @@ def train_comedi_cmd(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEE
                                                                help="conventions (default: 4 quick, 10 paper)"),
                      heldout: Optional[int] = typer.Option(None, min=0, help="the last conventions, held out as "
                                                            "evaluation partners (default: 1 quick, 2 paper)"),
-                     steps: Optional[int] = typer.Option(None, min=1, help="env steps per convention"),
+                     steps: Optional[int] = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per convention"),
                      xp_weight: float = typer.Option(0.25, help="weight of the cross-play minimisation"),
                      mp_weight: float = typer.Option(1.0, help="weight of the mixed-play term")):
     """CoMeDi: conventions one after another, each unlike the earlier ones but able to finish mixed play."""
@@ -235,6 +236,7 @@ def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR 
         job = CooperatorJob(name, layout, PartnerSource.parse(partners), ppo, seeds=seeds, seed=seed,
                             warmup_steps=warmup_steps, prioritised=prioritised,
                             context_vae=str(zcond_vae) if zcond_vae else None)
+        note_rounded_steps(ppo)
         start = time.perf_counter()
         pop, result = train_cooperator(job, out, resume=resume, console=err_console)
     except (CheckpointError, ValueError, FileNotFoundError) as err:
