@@ -160,3 +160,22 @@ def test_sigkill_and_resume_is_bit_identical(tmp_path):
                 np.testing.assert_array_equal(a[f], b[f], err_msg=f"{name}:{f}")
     assert (json.loads((tmp_path / "straight" / "manifest.json").read_text())["members"]
             == json.loads((killed / "manifest.json").read_text())["members"])
+
+
+def test_an_artifact_of_another_kind_is_named_as_such(tmp_path):
+    from factories import tiny_population
+
+    from gamma_coop.artifacts import CheckpointError, write_manifest
+    from gamma_coop.generative.vae import load_vae
+    from gamma_coop.partners.population import load_population
+    pop = tiny_population(tmp_path / "pop")
+    with pytest.raises(CheckpointError, match="holds a population, not a VAE"):
+        load_vae(pop)
+    vae_dir = tmp_path / "vae"
+    vae_dir.mkdir()
+    write_manifest(vae_dir, {"format": "gamma-vae-v2", "layout": "cramped_room", "net": {"latent": 16}})
+    with pytest.raises(CheckpointError, match="holds a VAE, not a population"):
+        load_population(vae_dir)
+    write_manifest(vae_dir, {"format": "gamma-vae-v1"})  # its own kind, too old: the message says so
+    with pytest.raises(CheckpointError, match="malformed manifest.*train it again"):
+        load_vae(vae_dir)

@@ -12,6 +12,7 @@ import os
 import subprocess
 import zipfile
 from pathlib import Path
+from typing import Optional
 
 import jax
 import numpy as np
@@ -79,7 +80,19 @@ def read_manifest(folder: Path, what: str, parse):
         manifest = json.loads(path.read_text())
         return manifest, parse(manifest)
     except (json.JSONDecodeError, KeyError, TypeError, ValueError) as e:
+        kind = _artifact_kind(locals().get("manifest"))
+        if kind is not None and kind != what:
+            raise CheckpointError(f"{folder}: holds a {kind}, not a {what}") from None
         raise CheckpointError(f"{path}: malformed manifest ({type(e).__name__}: {e})") from None
+
+
+def _artifact_kind(manifest) -> Optional[str]:
+    """What an artifact's manifest says it is ("VAE", "population"), or None when it cannot tell."""
+    if not isinstance(manifest, dict):
+        return None
+    if str(manifest.get("format", "")).startswith("gamma-vae"):
+        return "VAE"
+    return "population" if "members" in manifest or "method" in manifest else None
 
 
 def atomic_write_csv(path: Path, rows: list[dict]) -> None:
