@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import io
 import json
-import os
 import zipfile
 import zlib
 from pathlib import Path
@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gamma_coop.artifacts import atomic_write_bytes
 from gamma_coop.overcooked.env import Overcooked
 from gamma_coop.overcooked.state import State
 
@@ -69,17 +70,9 @@ def save_trajectories(path: str | Path, trajectories: list[Trajectory], extra: d
               "trajectories": [{"layout": t.layout, "dynamics": t.dynamics, **t.meta} for t in trajectories],
               **(extra or {})}
     arrays["header"] = np.frombuffer(json.dumps(header).encode(), np.uint8)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:  # a full disk, Ctrl-C: no half-written temporary file left behind
-        tmp.unlink(missing_ok=True)
-        raise
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **arrays)
+    atomic_write_bytes(path, buffer.getvalue())
     return path
 
 
