@@ -11,6 +11,7 @@ this same function on the same files, so a grid started on one can be finished o
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 import socket
 import time
@@ -40,7 +41,6 @@ class StageTask:
 
 def execute(task: StageTask, console: Console) -> dict:
     """Run one stage to completion and write its record; returns the record."""
-    import json
     resume = False
     if task.path.exists():
         if task.resumable:
