@@ -80,3 +80,16 @@ def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
     assert process.returncode != 0
     assert "interrupted" in stderr and "--resume" in stderr, stderr[-500:]
     assert "2,000,000 env steps become 2,007,040" in stderr  # whole calls of 32 x 128 x 10 steps: said, not silent
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    for args in (["render", "--out", str(blocker / "x.gif")],
+                 ["eval", "crossplay", str(tmp_path), "--out", str(blocker / "heat")],
+                 ["bench", "env", "--json", str(blocker / "b.json")],
+                 ["train", "selfplay", "--steps", "1000", "--out", str(blocker / "run")]):
+        r = runner.invoke(app, args)
+        said = " ".join(_err(r).replace("│", " ").split())  # click's error box wraps the message
+        assert r.exit_code == 2 and "is a file, not a folder" in said, (args, said)
+    assert blocker.read_text() == "" and sorted(tmp_path.iterdir()) == [blocker]

@@ -22,6 +22,7 @@ from gamma_coop.partners.rollout import Agent, crossplay
 from gamma_coop.populations.comedi import ComediJob, train_comedi
 from gamma_coop.populations.selfplay import PopulationJob, train_population
 from gamma_coop.rl.ppo import PPOConfig
+from gamma_coop.training import ResumableRun
 
 TINY = PPOConfig(num_envs=4, num_steps=16, horizon=16, total_steps=64 * 2 * 3, epochs=1, minibatches=2,
                  updates_per_call=2, net=NetConfig(obs="featurized", hidden=(16,)))
@@ -52,10 +53,34 @@ def test_checkpoint_round_trip_and_clear_errors(tmp_path):
     assert not list(tmp_path.glob(".*tmp*"))  # atomic writes leave no temp files
 
 
-def test_fcp_population_artifact(tmp_path):
+def test_a_run_is_refused_before_its_work_where_it_cannot_be_saved_or_resumed(tmp_path, monkeypatch):
+    state = {"w": jnp.zeros((256, 1024))}  # 1 MiB
+    (tmp_path / "file").write_text("")
+    with pytest.raises(CheckpointError, match="cannot write to .*file/run: .*file is a file, not a folder"):
+        ResumableRun(tmp_path / "file" / "run", {}, resume=False, what="run", counter="call").restore(state)
+    import gamma_coop.artifacts as artifacts
+    real = artifacts.shutil.disk_usage
+    monkeypatch.setattr(artifacts.shutil, "disk_usage", lambda p: real(p)._replace(free=3 * 2**19))
+    with pytest.raises(CheckpointError, match="1.5 MiB free; this run's checkpoints need about 2.0 MiB"):
+        ResumableRun(tmp_path / "full", {}, resume=False, what="run", counter="call").restore(state)
+    monkeypatch.undo()
+    config = {"ppo": {"lr": 0.001, "total_steps": 10}, "seed": 0}
+    run = ResumableRun(tmp_path / "run", config, resume=True, what="training run", counter="call")
+    run.restore(state)
+    run.save(state, [], 1)
+    changed = {"ppo": {"lr": 0.001, "total_steps": 20}, "seed": 0, "tag": "x"}
+    with pytest.raises(CheckpointError, match=r"ppo\.total_steps: 10 -> 20; tag: None -> 'x'"):
+        ResumableRun(tmp_path / "run", changed, resume=True, what="training run", counter="call").restore(state)
+    assert not list(tmp_path.rglob(".write-test*"))
+
+
+def test_fcp_population_artifact(tmp_path, capsys):
     job = PopulationJob("fcp", "cramped_room", runs=3, heldout=1, checkpoints=("init", "mid", "final"),
                         ppo=TINY, snapshots=3)
     pop, result = train_population(job, tmp_path / "fcp")
+    # 384 steps learn nothing: every return is 0, so init, mid and final are the first snapshot, and it says so
+    said = " ".join(capsys.readouterr().err.split())
+    assert "warning: run 0's init / mid / final members are one snapshot (env step 0)" in said
     assert [m.id for m in pop.members] == ["s0-init", "s0-mid", "s0-final", "s1-init", "s1-mid", "s1-final",
                                            "s2-final"]
     assert [m.heldout for m in pop.members] == [False] * 6 + [True]
@@ -77,7 +102,7 @@ def test_fcp_population_artifact(tmp_path):
     again, _ = train_population(job, tmp_path / "fcp", resume=True)
     assert _leaves_equal(again.params, pop.params)
     # a different configuration cannot resume this run
-    with pytest.raises(CheckpointError, match="fingerprint"):
+    with pytest.raises(CheckpointError, match=r"made with other options \(seed: 0 -> 1: checkpoint"):
         train_population(dataclasses.replace(job, seed=1), tmp_path / "fcp", resume=True)
 
 

@@ -15,7 +15,8 @@ from gamma_coop.partners import random_partner
 from gamma_coop.partners.rollout import Agent
 from gamma_coop.populations.comedi import best_partner
 from gamma_coop.populations.dataset import collect
-from gamma_coop.populations.selfplay import checkpoint_choices
+from gamma_coop.partners.population import Member
+from gamma_coop.populations.selfplay import checkpoint_choices, same_snapshot
 from gamma_coop.training import ResumableRun
 
 
@@ -68,6 +69,13 @@ def test_fcp_members_are_the_snapshots_nearest_their_goals():
     assert choices == [(0, 0, "init"), (2, 0, "mid"), (3, 0, "final"),
                        (0, 1, "init"), (2, 1, "mid"), (4, 1, "final"),
                        (0, 2, "final")]  # the held-out run: its final only (the first of equal returns)
+
+
+def test_members_chosen_at_one_snapshot_are_named_with_their_run():
+    members = [Member("s0-init", 0, "init", 0, 0.0), Member("s0-mid", 0, "mid", 0, 0.0),
+               Member("s0-final", 0, "final", 640, 9.0), Member("s1-init", 1, "init", 0, 0.0),
+               Member("s1-mid", 1, "mid", 320, 4.0), Member("s1-final", 1, "final", 640, 9.0)]
+    assert same_snapshot(members) == {(0, 0): ["init", "mid"]}
 
 
 def test_comedi_picks_the_convention_best_over_both_seats():

@@ -9,6 +9,7 @@ import hashlib
 import io
 import json
 import os
+import shutil
 import subprocess
 import zipfile
 from pathlib import Path
@@ -60,6 +61,35 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     except BaseException:  # a full disk, Ctrl-C: no half-written temporary file left behind
         tmp.unlink(missing_ok=True)
         raise
+
+
+def check_writable(folder: Path, needed_bytes: int = 0) -> None:
+    """Before the work, not at its save: files can be written in `folder` (or, while it does not exist yet, in
+    the nearest folder above it, where it will be made), and the disk has room for a file of `needed_bytes`
+    twice over (an atomic write holds the old file and the new one for a moment). Creates nothing."""
+    folder = existing = Path(folder).absolute()
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir():
+        raise CheckpointError(f"cannot write to {folder}: {existing} is a file, not a folder")
+    probe = existing / f".write-test{os.getpid()}"
+    try:
+        atomic_write_bytes(probe, b"")
+        probe.unlink()
+        free = shutil.disk_usage(existing).free
+    except OSError as err:
+        raise CheckpointError(f"cannot write to {folder}: {err.strerror or err}") from None
+    if free < 2 * needed_bytes:
+        raise CheckpointError(f"{folder} has {free / 2**20:.1f} MiB free; this run's checkpoints need about "
+                              f"{2 * needed_bytes / 2**20:.1f} MiB")
+
+
+def config_changes(old, new, prefix: str = "") -> list[str]:
+    """The options that differ between two configurations, as 'a.b: old -> new' (nested dicts by key)."""
+    if isinstance(old, dict) and isinstance(new, dict):
+        return [change for key in sorted(set(old) | set(new), key=str)
+                for change in config_changes(old.get(key), new.get(key), f"{prefix}{key}.")]
+    return [] if old == new else [f"{prefix.rstrip('.')}: {old!r} -> {new!r}"]
 
 
 MANIFEST = "manifest.json"

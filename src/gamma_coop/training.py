@@ -11,10 +11,14 @@ it did (bit-identically: the whole state is checkpointed), and keeps its per-ste
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Callable, Optional
 
-from gamma_coop.artifacts import CheckpointError, atomic_write_csv, fingerprint, load_checkpoint, save_checkpoint
+import jax
+
+from gamma_coop.artifacts import (CheckpointError, atomic_write_csv, check_writable, config_changes, fingerprint,
+                                  load_checkpoint, read_checkpoint, save_checkpoint)
 
 CHECKPOINT = "checkpoint.npz"
 METRICS = "metrics.csv"
@@ -27,6 +31,7 @@ class ResumableRun:
         into CSV rows (default: the history itself, one row per step)."""
         self.folder, self.resume, self.what, self.counter = Path(folder), resume, what, counter
         self.fingerprint = fingerprint(config)
+        self.config = json.loads(json.dumps(config, default=str))  # as the checkpoint will hold it
         self.csv_rows = csv_rows or (lambda history: history)
 
     @property
@@ -35,17 +40,25 @@ class ResumableRun:
 
     def restore(self, state):
         """(state, history, steps done): the checkpoint's when this folder holds this run and --resume was
-        given, else the fresh `state`. A checkpoint without --resume, or of another configuration, is refused."""
+        given, else the fresh `state`. A checkpoint without --resume, or of another configuration (named by the
+        options that differ), is refused; so is a folder that cannot hold the run's checkpoints."""
+        check_writable(self.folder, sum(leaf.nbytes for leaf in jax.tree.leaves(state)))
         self.folder.mkdir(parents=True, exist_ok=True)
         if not self.checkpoint.exists():
             return state, [], 0
         if not self.resume:
             raise CheckpointError(f"{self.folder} holds an unfinished {self.what} ({CHECKPOINT}); pass --resume "
                                   f"to continue it or choose another output directory")
+        meta = read_checkpoint(self.checkpoint)[0]
+        if meta.get("fingerprint") != self.fingerprint and "config" in meta:
+            changes = config_changes(meta["config"], self.config)
+            raise CheckpointError(f"{self.folder} holds a {self.what} made with other options "
+                                  f"({'; '.join(changes)}: checkpoint -> this run); resume it with the options it "
+                                  f"was made with, or choose another output directory")
         state, meta = load_checkpoint(self.checkpoint, state, {"fingerprint": self.fingerprint})
         return state, meta["history"], meta[self.counter]
 
     def save(self, state, history: list, done: int) -> None:
-        save_checkpoint(self.checkpoint, state, {"fingerprint": self.fingerprint, self.counter: done,
-                                                 "history": history})
+        save_checkpoint(self.checkpoint, state, {"fingerprint": self.fingerprint, "config": self.config,
+                                                 self.counter: done, "history": history})
         atomic_write_csv(self.folder / METRICS, self.csv_rows(history))

@@ -10,7 +10,8 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import JSON_OUT, SEED, console, err_console, fail, game, population, progress_bar, write_json
+from gamma_coop.cli.common import (JSON_OUT, SEED, WRITABLE_FILE, console, err_console, fail, game, population, progress_bar,
+                                   write_json)
 
 app = typer.Typer(help="Benchmarks, printed beside their anchors in the same run.", no_args_is_help=True)
 
@@ -120,7 +121,8 @@ def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
                episodes: int = typer.Option(100_000, min=1, help="400-step episodes"),
                population_dir: Optional[Path] = typer.Option(None, "--population", help="play a population's "
                                                              "members instead of uniformly random players"),
-               out: Path = typer.Option(Path("runs/bench_data.npz"), help="where the file is written"),
+               out: Path = typer.Option(Path("runs/bench_data.npz"), help="where the file is written",
+                                         callback=WRITABLE_FILE),
                json_out: Optional[Path] = JSON_OUT):
     """The trajectory store at scale: size and save / load time of N episodes, beside the size of their
     lossless observations (what storing observations instead of replaying them would cost)."""

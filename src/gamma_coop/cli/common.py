@@ -17,6 +17,21 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 console = Console(soft_wrap=True, width=None if sys.stdout.isatty() else 160, emoji=False)
 err_console = Console(stderr=True, soft_wrap=True, emoji=False)
 
+def _writable(folder_of):
+    """An option callback: refuse, while parsing and so before any work, an output that cannot be written."""
+    def check(path: Optional[Path]) -> Optional[Path]:
+        if path is not None:
+            from gamma_coop.artifacts import CheckpointError, check_writable
+            try:
+                check_writable(folder_of(path))
+            except CheckpointError as err:
+                raise typer.BadParameter(str(err)) from None
+        return path
+    return check
+
+
+WRITABLE_FILE = _writable(lambda path: path.parent)    # --out FILE: a new file can be made beside it
+WRITABLE_FOLDER = _writable(lambda path: path)          # --out FOLDER
 LAYOUT = typer.Option("cramped_room", help="layout name or .layout path")
 PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | paper (the paper's networks and sizes)")
 SEED = typer.Option(0, help="random seed")
@@ -24,7 +39,7 @@ RESUME = typer.Option(False, help="continue the run in --out from its last check
 MAX_STEPS = 10 ** 11  # env steps: beyond this a typo (the paper's longest run is 1e8)
 STEPS = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per run (default: the preset's)")
 DATA = typer.Option(..., help="trajectory file, or human:train / human:test (the 2019 trials)")
-JSON_OUT = typer.Option(None, "--json", help="also write the records as JSON")
+JSON_OUT = typer.Option(None, "--json", help="also write the records as JSON", callback=WRITABLE_FILE)
 
 
 def fail(message: str) -> None:

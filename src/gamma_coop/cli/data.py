@@ -10,7 +10,8 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import SEED, console, err_console, fail, game, population, progress_bar
+from gamma_coop.cli.common import (SEED, WRITABLE_FILE, WRITABLE_FOLDER, console, err_console, fail, game, population,
+                                   progress_bar)
 
 app = typer.Typer(help="Trajectory data: the 2019 human trials and trajectory files.", no_args_is_help=True)
 
@@ -36,7 +37,7 @@ def layouts():
 
 
 def render(layout: str = typer.Option("cramped_room", help="layout name or .layout path"),
-           out: Path = typer.Option(Path("episode.gif"), help="GIF to write"),
+           out: Path = typer.Option(Path("episode.gif"), help="GIF to write", callback=WRITABLE_FILE),
            trajectory: Optional[Path] = typer.Option(None, help="trajectory file to replay instead of random play"),
            index: int = typer.Option(0, help="which trajectory of the file"),
            steps: int = typer.Option(400, min=1, help="steps to show"),
@@ -66,7 +67,7 @@ def render(layout: str = typer.Option("cramped_room", help="layout name or .layo
     console.print(f"wrote {out}: {len(frames)} frames of {env.layout.name} ({env.dynamics} dynamics), return {ret:.0f}")
 
 
-def demo(out: Path = typer.Option(Path("out"), help="folder for the demo GIF")):
+def demo(out: Path = typer.Option(Path("out"), help="folder for the demo GIF", callback=WRITABLE_FOLDER)):
     """Verify the 2019 human data, then render a GIF of a human trial."""
     start = time.perf_counter()
     ok = _verify_human()
@@ -105,7 +106,8 @@ def verify_human():
 
 
 @app.command("convert-human")
-def convert_human(out: Path = typer.Option(Path("data"), help="folder for human_train.npz and human_test.npz")):
+def convert_human(out: Path = typer.Option(Path("data"), help="folder for human_train.npz and human_test.npz",
+                                           callback=WRITABLE_FOLDER)):
     """Convert the 2019 human data into our trajectory store (one file per split)."""
     from gamma_coop.data import human, load_trajectories
     try:
@@ -141,7 +143,7 @@ def data_collect(population_dir: Path = typer.Option(..., "--population", help="
                  episodes: int = typer.Option(400, min=1, help="episodes among the training members"),
                  heldout_episodes: Optional[int] = typer.Option(None, min=0, help="episodes among the held-out "
                                                                 "members (default: a quarter of --episodes)"),
-                 out: Path = typer.Option(..., help="trajectory file to write (.npz)"),
+                 out: Path = typer.Option(..., help="trajectory file to write (.npz)", callback=WRITABLE_FILE),
                  force: bool = typer.Option(False, help="overwrite --out if it exists"),
                  seed: int = SEED):
     """Joint trajectories of a population: every ordered pair of members (self-pairs too), stochastic actions.

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import SEED, console, fail, game, population, progress_bar
+from gamma_coop.cli.common import SEED, WRITABLE_FILE, WRITABLE_FOLDER, console, fail, game, population, progress_bar
 
 app = typer.Typer(help="Evaluate agents: a pair (both seats), or a population's cross-play matrix.")
 
@@ -18,7 +18,8 @@ def eval_pair(ctx: typer.Context,
               a: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
               b: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
               episodes: int = typer.Option(50, min=2, help="episodes per seat order"),
-              gif: Optional[Path] = typer.Option(None, help="also write a GIF of one episode (a in seat 0)"),
+              gif: Optional[Path] = typer.Option(None, help="also write a GIF of one episode (a in seat 0)",
+                                                callback=WRITABLE_FILE),
               seed: int = SEED):
     """Pair agent A with agent B in both seat orders: mean +- standard error of the sparse return."""
     if ctx.invoked_subcommand is not None:
@@ -50,7 +51,8 @@ def eval_pair(ctx: typer.Context,
 def eval_crossplay(population_dir: Path = typer.Argument(..., metavar="POPULATION", help="population directory"),
                    episodes: int = typer.Option(8, min=2, help="episodes per ordered pair"),
                    out: Optional[Path] = typer.Option(None, help="folder for crossplay.png / .json "
-                                                      "(default: the population directory)"),
+                                                      "(default: the population directory)",
+                                                      callback=WRITABLE_FOLDER),
                    seed: int = SEED):
     """Every ordered pair of members: the cross-play matrix as a table, a heat-map PNG and JSON."""
     import numpy as np

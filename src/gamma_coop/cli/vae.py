@@ -10,8 +10,8 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import (JSON_OUT, RESUME, SEED, console, err_console, fail, population, trajectories, vae,
-                                   write_json)
+from gamma_coop.cli.common import (JSON_OUT, RESUME, SEED, WRITABLE_FILE, console, err_console, fail, population,
+                                   trajectories, vae, write_json)
 from gamma_coop.cli.train import vae_summary
 
 app = typer.Typer(help="The GAMMA VAE: human-adaptive fine-tuning, evaluation, VAE partners, latent space.",
@@ -157,7 +157,8 @@ def vae_latent_plot(vae_dir: Path = typer.Option(..., "--vae", help="VAE directo
                                                                   "VAE partners with (default: the one in --data)"),
                     samplers: str = typer.Option("prior", help="VAE samplers to draw partners from, comma-separated"),
                     per_source: int = typer.Option(40, min=2, help="chunks per member / human split / sampler"),
-                    out: Path = typer.Option(Path("runs/latent.png"), help="PNG to write"), seed: int = SEED):
+                    out: Path = typer.Option(Path("runs/latent.png"), help="PNG to write", callback=WRITABLE_FILE),
+                    seed: int = SEED):
     """t-SNE of encoder means: population members, humans, and VAE-sampled partners (the paper's Figure 1)."""
     from gamma_coop.generative.latent import latent_picture
     model = vae(vae_dir)

@@ -81,6 +81,10 @@ def train_population(job: PopulationJob, out: Path, resume: bool = False,
     result = train_runs(trainer, keys, out / "train", job.to_dict(), resume=resume, label=f"{job.method} {job.layout}",
                         before_call=before_call, snapshot_every=every, console=console)
     members, params = select_checkpoints(env, trainer, result, job)
+    for (run, steps), kinds in same_snapshot(members).items():
+        (console or Console(stderr=True)).print(
+            f"[yellow]warning:[/] run {run}'s {' / '.join(kinds)} members are one snapshot (env step {steps:,}): "
+            f"the population holds copies; train longer or take more snapshots")
     population = save_population(out, method=job.method, layout=job.layout, dynamics=env.dynamics,
                                  horizon=env.horizon, net=trainer.cfg.net, members=members, params=params,
                                  config=job.to_dict())
@@ -112,6 +116,14 @@ def checkpoint_choices(returns: np.ndarray, heldout: int, kinds: tuple[str, ...]
             goal = {"init": 0.0, "mid": 0.5 * r.max(), "final": r.max()}[kind]
             choices.append((int(np.argmin(np.abs(r - goal))), run, kind))
     return choices
+
+
+def same_snapshot(members: list[Member]) -> dict[tuple[int, int], list[str]]:
+    """Snapshots (run, env steps) chosen for several members of a run (init, mid, final): their kinds."""
+    by_snapshot: dict[tuple[int, int], list[str]] = {}
+    for m in members:
+        by_snapshot.setdefault((m.run, m.env_steps), []).append(m.checkpoint)
+    return {snapshot: kinds for snapshot, kinds in by_snapshot.items() if len(kinds) > 1}
 
 
 def select_checkpoints(env: Overcooked, trainer, result: RunResult, job: PopulationJob):

@@ -63,7 +63,6 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
     """
     cfg = trainer.cfg
     run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
     kind_names = [k.name for k in trainer.scenario.kinds]
     train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))
     run = ResumableRun(run_dir, config, resume=resume, what="training run", counter="call", csv_rows=_csv_rows)
