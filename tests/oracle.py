@@ -50,6 +50,7 @@ def oracle_mdp(env: Overcooked):
     """The overcooked_ai gridworld of `env`'s layout (configuring overcooked_ai's global Recipe class)."""
     params = dict(env.layout.spec)
     grid = [row.strip() for row in params.pop("grid").strip("\n").split("\n")]
+    params.pop("dynamics", None)  # ours: which cooking rule the file plays (overcooked-ai has one)
     if "start_state" in params:
         params["start_state"] = OvercookedState.from_dict(params["start_state"])
     params["layout_name"] = env.layout.name

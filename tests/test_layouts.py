@@ -41,6 +41,22 @@ def test_layout_by_path(tmp_path):
     assert layout.name == "mine" and layout.width == 5 and Overcooked(path.__str__()).dynamics == "new"
 
 
+def test_a_copy_of_a_paper_layout_keeps_its_dynamics_unless_the_file_says_otherwise(tmp_path):
+    from importlib import resources
+    text = (resources.files("gamma_coop.overcooked") / "layouts" / "cramped_room.layout").read_text()
+    copy = tmp_path / "my_room.layout"
+    copy.write_text(text)
+    assert Overcooked(str(copy)).dynamics == "old"  # the grid, not the file's name, decides
+    copy.write_text(text.rstrip().rstrip("}") + ', "dynamics": "new"}')
+    assert Overcooked(str(copy)).dynamics == "new" and Overcooked(str(copy), dynamics="old").dynamics == "old"
+    other = tmp_path / "cramped_room.layout"  # a paper layout's name on another grid
+    soup = '"start_all_orders": [{"ingredients": ["onion", "onion", "onion"]}]'
+    other.write_text('{"grid": """XXPXX\nO1 2D\nXXSXX""", "dynamics": "old", ' + soup + '}')
+    assert Overcooked(str(other)).dynamics == "old"
+    other.write_text('{"grid": """XXPXX\nO1 2D\nXXSXX"""}')
+    assert Overcooked(str(other)).dynamics == "new"
+
+
 @pytest.mark.parametrize("text,problem", [
     ("{'grid': 'XXX'", "not a Python dict literal"),
     ("[1, 2]", "one dict literal"),
@@ -59,6 +75,7 @@ def test_layout_by_path(tmp_path):
     ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'rew_shaping_params': {'PLACEMENT_IN_POT_REW': 'x', "
      "'DISH_PICKUP_REWARD': 3, 'SOUP_PICKUP_REWARD': 5}}", "rew_shaping_params"),
     ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'start_state': {'players': []}}", "start_state"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'dynamics': 'older'}", "'dynamics' must be 'old' or 'new'"),
 ])
 def test_malformed_layout_names_file_and_problem(tmp_path, text, problem):
     path = tmp_path / "bad.layout"

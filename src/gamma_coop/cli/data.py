@@ -26,12 +26,12 @@ def register(root: typer.Typer) -> None:
 def layouts():
     """List the shipped layouts (any .layout file can also be passed by path)."""
     from gamma_coop.overcooked import layout_names, load_layout
-    from gamma_coop.overcooked.layouts import ALIASES, PAPER_LAYOUTS
+    from gamma_coop.overcooked.layouts import ALIASES
     table = Table("layout", "size", "players", "default dynamics")
     for name in layout_names():
         layout = load_layout(name)
         table.add_row(name, f"{layout.width}x{layout.height}", str(layout.num_players),
-                      "old" if name in PAPER_LAYOUTS else "new")
+                      layout.default_dynamics)
     console.print(table)
     console.print("aliases: " + ", ".join(f"{a} -> {b}" for a, b in ALIASES.items()))
 

@@ -40,7 +40,7 @@ class Overcooked:
         if layout.num_players != 2:
             raise ValueError(f"layout {layout.name!r} has {layout.num_players} players; this game is for two")
         if dynamics is None:
-            dynamics = "old" if layout.name in L.PAPER_LAYOUTS else "new"
+            dynamics = layout.default_dynamics
         if dynamics not in ("old", "new"):
             raise ValueError(f"dynamics must be 'old' or 'new', not {dynamics!r}")
         if dynamics == "old" and any(o + t != 3 for o, t in zip(*np.nonzero(layout.all_orders))):

@@ -12,6 +12,7 @@ import ast
 import math
 import re
 import dataclasses
+import functools
 import itertools
 from collections import deque
 from importlib import resources
@@ -39,13 +40,14 @@ BASE_REW_SHAPING_PARAMS = {"PLACEMENT_IN_POT_REW": 3, "DISH_PICKUP_REWARD": 3, "
 ALIASES = {"random0": "forced_coordination", "random3": "counter_circuit_o_1order",
            "counter_circuit_paper": "counter_circuit_o_1order"}
 
-# The five classic layouts of Carroll et al. (2019) plus the paper's own; they default to the old dynamics.
+# The five classic layouts of Carroll et al. (2019) plus the paper's own; their grids default to the old dynamics.
 PAPER_LAYOUTS = ("cramped_room", "asymmetric_advantages", "coordination_ring", "forced_coordination",
                  "counter_circuit_o_1order", "multi_strategy_counter")
 
 _KNOWN_KEYS = {"grid", "start_bonus_orders", "start_all_orders", "rew_shaping_params", "recipe_values",
                "recipe_times", "onion_value", "tomato_value", "onion_time", "tomato_time", "cook_time",
-               "delivery_reward", "start_state", "num_items_for_soup", "order_bonus", "max_num_ingredients"}
+               "delivery_reward", "start_state", "num_items_for_soup", "order_bonus", "max_num_ingredients",
+               "dynamics"}
 
 
 class LayoutError(ValueError):
@@ -67,6 +69,7 @@ class Layout:
     shaping: dict
     start_state: dict | None           # an OvercookedState.to_dict() the layout starts from, if it sets one
     spec: dict                         # the file's dict, as read
+    default_dynamics: str = "new"      # the file's "dynamics", else "old" on the grid of a paper layout
 
     @property
     def num_players(self) -> int:
@@ -190,11 +193,23 @@ def parse_layout(text: str, name: str = "custom", source: str = "<string>") -> L
     start_state = spec.get("start_state")
     if start_state is not None and not isinstance(start_state, dict):
         fail("'start_state' must be a state dict")
+    dynamics = spec.get("dynamics", "old" if tuple(rows) in _paper_grids() else "new")
+    if dynamics not in ("old", "new"):
+        fail(f"'dynamics' must be 'old' or 'new', not {dynamics!r}")
     return Layout(name=name, source=source, grid=tuple("".join(" " if c.isdigit() else c for c in r) for r in rows),
                   terrain=terrain, start_positions=np.array([starts[k] for k in sorted(starts)], dtype=np.int32),
                   all_orders=all_orders, bonus_orders=bonus_orders, recipe_value=value, recipe_time=time,
                   order_bonus=order_bonus, shaping=dict(shaping), start_state=start_state,
-                  spec=spec)
+                  spec=spec, default_dynamics=dynamics)
+
+
+@functools.lru_cache(maxsize=1)
+def _paper_grids() -> frozenset[tuple[str, ...]]:
+    """The grids of the paper's six layouts: they play the old dynamics under any name, as copies of their file
+    (the 2019 data and the paper used the old dynamics; a file's "dynamics" key overrides this)."""
+    folder = resources.files("gamma_coop.overcooked") / "layouts"
+    return frozenset(tuple(row.strip() for row in ast.literal_eval((folder / f"{name}.layout").read_text())["grid"]
+                           .strip("\n").split("\n")) for name in PAPER_LAYOUTS)
 
 
 REWARD_LIMIT = 1e6          # rewards and shaping in a layout file: beyond this, a typo (and int32 overflows)
