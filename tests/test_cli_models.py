@@ -61,3 +61,15 @@ def test_bad_data_and_models_are_refused(tmp_path):
     assert r.exit_code == 2 and "corrupt" in r.output
     r = runner.invoke(app, ["vae", "eval", "--vae", str(tmp_path), "--data", "human:test"])
     assert r.exit_code == 2 and "not a VAE" in r.output
+
+
+def test_eval_crossplay_and_render_say_what_they_are_doing(tmp_path):
+    pop = tiny_population(tmp_path / "pop")
+    for args, doing in ((["eval", "--a", str(pop), "--b", str(pop), "--episodes", "2"], "playing 4 episodes"),
+                        (["eval", "crossplay", str(pop), "--episodes", "2"], "cross-play of 3 members (18 episodes)"),
+                        (["render", "--steps", "3", "--out", str(tmp_path / "x.gif")], "rendering 3 steps")):
+        r = runner.invoke(app, args)
+        assert r.exit_code == 0, r.output
+        said = r.output.splitlines()
+        assert said[0].startswith(doing) and said[0].endswith(" ...")  # before the work, then when it ends
+        assert any(line.startswith(doing) and "done in" in line for line in said[1:])

@@ -11,7 +11,7 @@ import typer
 from rich.table import Table
 
 from gamma_coop.cli.common import (JSON_OUT, SEED, WRITABLE_FILE, console, err_console, fail, game, population, progress_bar,
-                                   write_json)
+                                   working, write_json)
 
 app = typer.Typer(help="Benchmarks, printed beside their anchors in the same run.", no_args_is_help=True)
 
@@ -134,8 +134,7 @@ def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
         layout = pop.layout
         agent, member_ids = Agent(*pop.partner("all")), [m.id for m in pop.members]
     game(layout, None)
-    with progress_bar() as progress:
-        progress.add_task(f"collecting, saving and loading {episodes:,} episodes", total=None)
+    with working(f"collecting, saving and loading {episodes:,} episodes"):
         r = data_speed.store_roundtrip(layout, episodes, out, agent, member_ids)
     table = Table("episodes", "file", "bytes / episode", "lossless obs instead", "ratio", "collect s", "save s",
                   "load s", "stack s", title=f"trajectory store, {layout} "

@@ -3,8 +3,10 @@ turn a command-line argument into a library object or one clear error."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -59,6 +61,21 @@ def note_rounded_steps(ppo) -> None:
 def progress_bar() -> Progress:
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TimeRemainingColumn(), console=err_console, transient=True)
+
+
+@contextlib.contextmanager
+def working(description: str):
+    """A step of unknown length (a jitted rollout, compiled first: up to a minute): a spinner with the time on a
+    terminal; in a log, a line when it starts and one when it ends."""
+    start = time.perf_counter()
+    if err_console.is_terminal:
+        with progress_bar() as progress:
+            progress.add_task(description, total=None)
+            yield
+    else:
+        err_console.print(f"{description} ...")
+        yield
+        err_console.print(f"{description}: done in {time.perf_counter() - start:.0f} s")
 
 
 def game(layout: str, dynamics: Optional[str] = None, horizon: int = 400):

@@ -11,7 +11,7 @@ import typer
 from rich.table import Table
 
 from gamma_coop.cli.common import (SEED, WRITABLE_FILE, WRITABLE_FOLDER, console, err_console, fail, game, population,
-                                   progress_bar)
+                                   progress_bar, working)
 
 app = typer.Typer(help="Trajectory data: the 2019 human trials and trajectory files.", no_args_is_help=True)
 
@@ -60,8 +60,9 @@ def render(layout: str = typer.Option("cramped_room", help="layout name or .layo
         start, actions = t.start, t.actions[:steps]
     else:
         env = game(layout, dynamics)
-    frames, ret = replay_frames(env, start, actions, steps, seed)
-    write_gif(env, frames, out)
+    with working(f"rendering {steps} steps of {env.layout.name}"):
+        frames, ret = replay_frames(env, start, actions, steps, seed)
+        write_gif(env, frames, out)
     if text:
         console.print(render_text(env, frames[-1]), markup=False, highlight=False)
     console.print(f"wrote {out}: {len(frames)} frames of {env.layout.name} ({env.dynamics} dynamics), return {ret:.0f}")

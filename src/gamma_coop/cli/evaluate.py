@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import SEED, WRITABLE_FILE, WRITABLE_FOLDER, console, fail, game, population, progress_bar
+from gamma_coop.cli.common import SEED, WRITABLE_FILE, WRITABLE_FOLDER, console, fail, game, population, working
 
 app = typer.Typer(help="Evaluate agents: a pair (both seats), or a population's cross-play matrix.")
 
@@ -37,13 +37,15 @@ def eval_pair(ctx: typer.Context,
              f"{pop_b.layout}/{pop_b.dynamics}")
     env = game(pop_a.layout, pop_a.dynamics, pop_a.horizon)
     agent_a, agent_b = (Agent(*population_partner(pop)) for pop in (pop_a, pop_b))
-    result = evaluate_pair(env, agent_a, agent_b, episodes, jax.random.PRNGKey(seed), ia, ib)
     name_a, name_b = f"{pop_a.path}:{pop_a.members[ia].id}", f"{pop_b.path}:{pop_b.members[ib].id}"
+    with working(f"playing {2 * episodes} episodes on {env.layout.name}"):
+        result = evaluate_pair(env, agent_a, agent_b, episodes, jax.random.PRNGKey(seed), ia, ib)
     console.print(f"{name_a} + {name_b} on {env.layout.name}: {result.mean:.1f} +- {result.se:.1f} "
                   f"(a in seat 0: {result.by_seat[0]:.1f}, seat 1: {result.by_seat[1]:.1f}; "
                   f"{2 * episodes} episodes)")
     if gif:
-        ret = episode_gif(env, agent_a, agent_b, ia, ib, gif, jax.random.PRNGKey(seed + 1))
+        with working(f"rendering {gif}"):
+            ret = episode_gif(env, agent_a, agent_b, ia, ib, gif, jax.random.PRNGKey(seed + 1))
         console.print(f"wrote {gif}: one episode, return {ret:.0f}")
 
 
@@ -60,8 +62,7 @@ def eval_crossplay(population_dir: Path = typer.Argument(..., metavar="POPULATIO
     from gamma_coop.evaluation.crossplay import population_crossplay
     pop, _ = population(str(population_dir))
     m = len(pop.members)
-    with progress_bar() as progress:
-        progress.add_task(f"cross-play of {m} members ({m * m * episodes} episodes)", total=None)
+    with working(f"cross-play of {m} members ({m * m * episodes} episodes)"):
         r = population_crossplay(pop, episodes, seed, out or pop.path)
     table = Table("seat 0 \\ seat 1", *r["members"], title=f"cross-play, {pop.method} on {pop.layout} "
                   f"(mean sparse return, {episodes} episodes per pair; * held out)")
