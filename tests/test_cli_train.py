@@ -93,3 +93,28 @@ def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path):
         said = " ".join(_err(r).replace("│", " ").split())  # click's error box wraps the message
         assert r.exit_code == 2 and "is a file, not a folder" in said, (args, said)
     assert blocker.read_text() == "" and sorted(tmp_path.iterdir()) == [blocker]
+
+
+def test_every_command_shows_examples_that_parse(tmp_path, monkeypatch):
+    import shlex
+
+    import typer
+
+    from gamma_coop.cli.examples import EXAMPLES
+    monkeypatch.chdir(tmp_path)  # the examples' outputs are checked for writability, never written
+    root = typer.main.get_command(app)
+
+    def leaves(cmd, path=()):
+        for name, sub in getattr(cmd, "commands", {}).items():
+            yield from leaves(sub, path + (name,))
+        if path and (not getattr(cmd, "commands", None) or cmd.invoke_without_command):
+            yield " ".join(path), cmd
+
+    commands = dict(leaves(root))
+    assert set(commands) == set(EXAMPLES)
+    for path, cmd in commands.items():
+        assert "Examples:" in cmd.epilog
+        for example in EXAMPLES[path]:
+            words = shlex.split(example)
+            assert words[:1 + len(path.split())] == ["gamma", *path.split()], example
+            cmd.make_context(path, words[1 + len(path.split()):])  # unknown or missing options raise

@@ -12,6 +12,7 @@ from typing import Optional
 import typer
 
 from gamma_coop.cli import bench, data, evaluate, run, train, vae
+from gamma_coop.cli.examples import add_examples
 from gamma_coop.study.cli import bench_study, play, study_app  # imports only typer and rich
 
 app = typer.Typer(help="GAMMA: learning to cooperate with humans using generative agents.", no_args_is_help=True,
@@ -26,6 +27,7 @@ app.add_typer(bench.app, name="bench")
 app.add_typer(study_app, name="study")
 app.command("play")(play)
 bench.app.command("study")(bench_study)
+add_examples(app)
 
 
 def compilation_cache_dir(environ) -> Optional[Path]:

@@ -10,8 +10,8 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import (JSON_OUT, SEED, WRITABLE_FILE, console, err_console, fail, game, population, progress_bar,
-                                   working, write_json)
+from gamma_coop.cli.common import (JSON_OUT, SEED, WRITABLE_FILE, console, err_console, fail, game, population,
+                                   progress_bar, working, write_json)
 
 app = typer.Typer(help="Benchmarks, printed beside their anchors in the same run.", no_args_is_help=True)
 
@@ -150,8 +150,8 @@ def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
 def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
                      presets: str = typer.Option("quick,paper", help="networks to time: quick, paper"),
                      partners: str = typer.Option("self-play,population,vae", help="partner kinds to time"),
-                     paper_envs: Optional[int] = typer.Option(None, min=1, help="envs for the paper network "
-                                                              "(default: 4 on a CPU, the paper's 200 on a GPU)"),
+                     paper_envs: Optional[int] = typer.Option(None, min=1, help="envs for the paper network",
+                                                              show_default="4 on a CPU, the paper's 200 on a GPU"),
                      calls: int = typer.Option(1, min=1, help="timed PPO updates per measurement"),
                      json_out: Optional[Path] = JSON_OUT):
     """Cooperator-training env steps/s (partner inference + PPO) beside the env alone on the same batch."""

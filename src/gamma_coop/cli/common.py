@@ -37,9 +37,9 @@ WRITABLE_FOLDER = _writable(lambda path: path)          # --out FOLDER
 LAYOUT = typer.Option("cramped_room", help="layout name or .layout path")
 PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | paper (the paper's networks and sizes)")
 SEED = typer.Option(0, help="random seed")
-RESUME = typer.Option(False, help="continue the run in --out from its last checkpoint")
+RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint")
 MAX_STEPS = 10 ** 11  # env steps: beyond this a typo (the paper's longest run is 1e8)
-STEPS = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per run (default: the preset's)")
+STEPS = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per run", show_default="the preset's")
 DATA = typer.Option(..., help="trajectory file, or human:train / human:test (the 2019 trials)")
 JSON_OUT = typer.Option(None, "--json", help="also write the records as JSON", callback=WRITABLE_FILE)
 

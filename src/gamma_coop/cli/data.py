@@ -41,8 +41,8 @@ def render(layout: str = typer.Option("cramped_room", help="layout name or .layo
            trajectory: Optional[Path] = typer.Option(None, help="trajectory file to replay instead of random play"),
            index: int = typer.Option(0, help="which trajectory of the file"),
            steps: int = typer.Option(400, min=1, help="steps to show"),
-           dynamics: Optional[str] = typer.Option(None, help="old | new (default: old on the paper's layouts)"),
-           seed: int = 0, text: bool = typer.Option(False, help="also print the last state as text")):
+           dynamics: Optional[str] = typer.Option(None, help="old | new", show_default="old on the paper's layouts"),
+           seed: int = 0, text: bool = typer.Option(False, "--text", help="also print the last state as text")):
     """Write a GIF of an episode: a stored trajectory, or two uniformly random players."""
     from gamma_coop.data import TrajectoryFileError, load_trajectories
     from gamma_coop.data.store import replay_frames
@@ -78,7 +78,8 @@ def demo(out: Path = typer.Option(Path("out"), help="folder for the demo GIF", c
     render(layout="cramped_room", out=out / "human_trial.gif", trajectory=converted[0], index=0, steps=400,
            dynamics=None, seed=0, text=True)
     console.print(f"[bold]demo done in {time.perf_counter() - start:.0f} s[/]: human data "
-                  f"{'verified' if ok else 'MISMATCHED'}; trajectories in {out / 'data'}; GIF {out / 'human_trial.gif'}")
+                  f"{'verified' if ok else 'MISMATCHED'}; trajectories in {out / 'data'}; "
+                  f"GIF {out / 'human_trial.gif'}")
     if not ok:
         raise typer.Exit(1)
 
@@ -143,9 +144,9 @@ def data_info(path: Path):
 def data_collect(population_dir: Path = typer.Option(..., "--population", help="population directory"),
                  episodes: int = typer.Option(400, min=1, help="episodes among the training members"),
                  heldout_episodes: Optional[int] = typer.Option(None, min=0, help="episodes among the held-out "
-                                                                "members (default: a quarter of --episodes)"),
+                                                                "members", show_default="a quarter of --episodes"),
                  out: Path = typer.Option(..., help="trajectory file to write (.npz)", callback=WRITABLE_FILE),
-                 force: bool = typer.Option(False, help="overwrite --out if it exists"),
+                 force: bool = typer.Option(False, "--force", help="overwrite --out if it exists"),
                  seed: int = SEED):
     """Joint trajectories of a population: every ordered pair of members (self-pairs too), stochastic actions.
     Held-out members play among themselves for the validation / test split (meta split = heldout)."""

@@ -52,8 +52,8 @@ def eval_pair(ctx: typer.Context,
 @app.command("crossplay")
 def eval_crossplay(population_dir: Path = typer.Argument(..., metavar="POPULATION", help="population directory"),
                    episodes: int = typer.Option(8, min=2, help="episodes per ordered pair"),
-                   out: Optional[Path] = typer.Option(None, help="folder for crossplay.png / .json "
-                                                      "(default: the population directory)",
+                   out: Optional[Path] = typer.Option(None, help="folder for crossplay.png / .json",
+                                                      show_default="the population directory",
                                                       callback=WRITABLE_FOLDER),
                    seed: int = SEED):
     """Every ordered pair of members: the cross-play matrix as a table, a heat-map PNG and JSON."""

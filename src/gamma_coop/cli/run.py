@@ -21,14 +21,15 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
                                         "GAMMA-HA-DFT) or 'all'"),
             seeds: Optional[int] = typer.Option(None, min=1, help="Cooperator seeds per method (3 quick, 5 paper)"),
             seed: int = SEED, out: Path = typer.Option(Path("runs/gamma"), help="output directory"),
-            resume: bool = typer.Option(False, help="continue stages a killed run left unfinished"),
+            resume: bool = typer.Option(False, "--resume", help="continue stages a killed run left unfinished"),
             cooperator_steps: Optional[int] = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per Cooperator"),
             population_steps: Optional[int] = typer.Option(None, min=1, max=MAX_STEPS,
                                                            help="env steps per self-play run"),
             vae_epochs: Optional[int] = typer.Option(None, min=1, help="VAE epochs"),
-            mep_prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling"),
-            ha_base: Optional[str] = typer.Option(None, help="the VAE GAMMA-HA fine-tunes: fcp | mep (default: mep "
-                                                  "when the run trains MEP, as the official scripts, else fcp)"),
+            mep_prioritised: bool = typer.Option(False, "--mep-prioritised", help="MEP's prioritised partner sampling"),
+            ha_base: Optional[str] = typer.Option(None, help="the VAE GAMMA-HA fine-tunes: fcp | mep",
+                                                  show_default="mep when the run trains MEP (the official scripts), "
+                                                               "else fcp"),
             coverage: bool = typer.Option(True, help="measure the VAEs' novelty against held-out partners")):
     """The whole experiment on one layout: populations -> datasets -> VAE -> human fine-tuning -> Cooperators ->
     evaluation vs the human proxy and held-out agents -> OUT/report/report.html. Finished stages are kept."""
@@ -60,14 +61,14 @@ def grid_cmd(layouts: str = typer.Option("all", help="'all' (the paper's six) or
              preset: str = PRESET, seed: int = SEED,
              out: Path = typer.Option(Path("runs/grid"), help="output directory (one folder per layout); with "
                                       "Ray, on a file system every worker sees"),
-             resume: bool = typer.Option(False, help="continue stages a killed run left unfinished"),
+             resume: bool = typer.Option(False, "--resume", help="continue stages a killed run left unfinished"),
              backend: str = typer.Option("local", help="local (stages one after another in this process) | ray "
                                          "(every stage a Ray task; needs the [grid] extra)"),
-             address: Optional[str] = typer.Option(None, help="Ray cluster: auto | ray://HOST:PORT (default: start "
-                                                   "a local one)"),
+             address: Optional[str] = typer.Option(None, help="Ray cluster: auto | ray://HOST:PORT",
+                                                   show_default="start a local one"),
              cpus_per_stage: float = typer.Option(1.0, min=0.01, help="Ray: CPUs each stage reserves"),
-             gpus_per_stage: Optional[float] = typer.Option(None, min=0.0, help="Ray: GPUs each stage reserves "
-                                                            "(default: 1 at the paper preset, else 0)")):
+             gpus_per_stage: Optional[float] = typer.Option(None, min=0.0, help="Ray: GPUs each stage reserves",
+                                                            show_default="1 at the paper preset, else 0")):
     """The paper's simulated experiment on several layouts: each layout's `gamma run` stages (cached, resumable;
     OUT/LAYOUT is a `gamma run` folder), then OUT/report/report.html with every layout's tables, the normalised
     chart across layouts and on how many layouts each hypothesis holds.

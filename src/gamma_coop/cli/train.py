@@ -69,9 +69,10 @@ def train_selfplay(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
 @app.command("fcp")
 def train_fcp(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
               out: Path = typer.Option(Path("runs/fcp"), help="output directory"), resume: bool = RESUME,
-              seeds: Optional[int] = typer.Option(None, min=2, help="seeds (default: the preset's, 4 quick, 10 paper)"),
-              heldout: Optional[int] = typer.Option(None, min=0, help="seeds held out as evaluation partners "
-                                                    "(default: 1 quick, 2 paper)"),
+              seeds: Optional[int] = typer.Option(None, min=2, help="seeds",
+                                                  show_default="the preset's, 4 quick, 10 paper"),
+              heldout: Optional[int] = typer.Option(None, min=0, help="seeds held out as evaluation partners",
+                                                    show_default="1 quick, 2 paper"),
               steps: Optional[int] = STEPS):
     """FCP: self-play seeds, each kept at init / mid / final; some seeds held out for evaluation."""
     _population("fcp", layout, preset, seed, out, resume, seeds or _size(preset, "fcp_seeds"),
@@ -80,11 +81,11 @@ def train_fcp(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
 
 @app.command("mep")
 def train_mep(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
-              members: Optional[int] = typer.Option(None, min=2, help="members (default: 4 quick, 10 paper)"),
-              heldout: Optional[int] = typer.Option(None, min=0, help="members held out as evaluation partners "
-                                                    "(default: 1 quick, 2 paper)"),
-              alpha: Optional[float] = typer.Option(None, min=0.0, help="population-entropy bonus weight "
-                                                    "(default: the paper's 0.01)"),
+              members: Optional[int] = typer.Option(None, min=2, help="members", show_default="4 quick, 10 paper"),
+              heldout: Optional[int] = typer.Option(None, min=0, help="members held out as evaluation partners",
+                                                    show_default="1 quick, 2 paper"),
+              alpha: Optional[float] = typer.Option(None, min=0.0, help="population-entropy bonus weight",
+                                                    show_default="the paper's 0.01"),
               steps: Optional[int] = STEPS, out: Path = typer.Option(Path("runs/mep"), help="output directory"),
               resume: bool = RESUME):
     """MEP stage 1: members trained together with the population-entropy bonus, each kept at init / mid / final;
@@ -99,9 +100,9 @@ def train_mep(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
 def train_comedi_cmd(layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
                      out: Path = typer.Option(Path("runs/comedi"), help="output directory"), resume: bool = RESUME,
                      conventions: Optional[int] = typer.Option(None, min=1,
-                                                               help="conventions (default: 4 quick, 10 paper)"),
+                                                               help="conventions", show_default="4 quick, 10 paper"),
                      heldout: Optional[int] = typer.Option(None, min=0, help="the last conventions, held out as "
-                                                           "evaluation partners (default: 1 quick, 2 paper)"),
+                                                           "evaluation partners", show_default="1 quick, 2 paper"),
                      steps: Optional[int] = typer.Option(None, min=1, max=MAX_STEPS, help="env steps per convention"),
                      xp_weight: float = typer.Option(0.25, help="weight of the cross-play minimisation"),
                      mp_weight: float = typer.Option(1.0, help="weight of the mixed-play term")):
@@ -126,8 +127,8 @@ def _fit_bc(fit, *args, **kwargs):
 
 @app.command("bc")
 def train_bc_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, help="only this layout's trajectories"),
-                 split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this "
-                                                     "(default: all but the held-out split)"),
+                 split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this",
+                                                     show_default="all but the held-out split"),
                  out: Path = typer.Option(Path("runs/bc"), help="output directory (a one-member population)"),
                  max_epochs: int = typer.Option(100, min=1), seed: int = SEED,
                  unstuck_steps: int = typer.Option(3, min=0, help="play-time unstuck rule (0 = off)"),
@@ -144,8 +145,8 @@ def train_bc_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, he
 
 
 @app.command("bc-human")
-def train_bc_human(layouts: str = typer.Option("", help="comma-separated layouts (default: the five classic "
-                                               "layouts of the 2019 data)"),
+def train_bc_human(layouts: str = typer.Option("", help="comma-separated layouts",
+                                               show_default="the five classic layouts of the 2019 data"),
                    out: Path = typer.Option(Path("runs/bc"), help="writes OUT/LAYOUT/bc_train and bc_test"),
                    episodes: int = typer.Option(50, min=2, help="evaluation episodes per seat order"),
                    seed: int = SEED, resume: bool = RESUME):
@@ -180,10 +181,11 @@ def vae_summary(vae, wall_s: float) -> None:
 
 @app.command("vae")
 def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, help="only this layout's trajectories"),
-                  split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this "
-                                                      "(default: all but the held-out split)"),
+                  split: Optional[str] = typer.Option(None, help="only trajectories whose meta split is this",
+                                                      show_default="all but the held-out split"),
                   out: Path = typer.Option(Path("runs/vae"), help="output directory"), preset: str = PRESET,
-                  epochs: Optional[int] = typer.Option(None, min=1, help="default: the preset's"),
+                  epochs: Optional[int] = typer.Option(None, min=1, help="training epochs",
+                                                       show_default="the preset's"),
                   kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served (32)"),
                   beta_schedule: str = typer.Option("kl", help="kl: beta steered to bring validation KL to the "
                                                     "target; linear: 0.01 -> --beta-end over the epochs"),
@@ -213,13 +215,14 @@ def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR 
                          layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
                          seeds: int = typer.Option(1, min=1, help="independent Cooperators, trained together"),
                          steps: Optional[int] = STEPS,
-                         envs: Optional[int] = typer.Option(None, min=1, help="parallel envs (default: the "
-                                                            "preset's; the paper's 200 need a GPU)"),
+                         envs: Optional[int] = typer.Option(None, min=1, show_default="the preset's",
+                                                            help="parallel envs (the paper's 200 need a GPU)"),
                          out: Path = typer.Option(Path("runs/cooperator"), help="output directory"),
                          resume: bool = RESUME,
                          warmup_steps: int = typer.Option(0, min=0, help="self-play warm-up annealed to the partners "
                                                           "over these env steps (PPO-BC)"),
-                         prioritised: bool = typer.Option(False, help="MEP's prioritised partner sampling"),
+                         prioritised: bool = typer.Option(False, "--prioritised",
+                                                          help="MEP's prioritised partner sampling"),
                          zcond_vae: Optional[Path] = typer.Option(None, help="z-conditioned: the VAE whose encoder "
                                                                   "infers the partner's z online"),
                          name: str = typer.Option("cooperator", help="the name results are reported under")):

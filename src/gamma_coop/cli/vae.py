@@ -51,8 +51,9 @@ def vae_eval(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
              data: Optional[str] = typer.Option(None, help="trajectory file or human:train / human:test"),
              split: Optional[str] = typer.Option("heldout", help="meta split to evaluate on ('' = all but "
                                                  "the held-out split)"),
-             validation: bool = typer.Option(False, help="evaluate on the trajectories the VAE held back for "
-                                             "validation (its training data's split; ignores --data / --split)"),
+             validation: bool = typer.Option(False, "--validation", help="evaluate on the trajectories the VAE held "
+                                             "back for validation (its training data's split; ignores --data / "
+                                             "--split)"),
              bc: Optional[Path] = typer.Option(None, help="a BC model to compare per-step accuracy with"),
              samplers: str = typer.Option("", help="also the per-step log-likelihood of the data under z ~ these "
                                           "samplers (comma-separated: prior, human, human_diag)"),
@@ -154,7 +155,8 @@ def vae_latent_plot(vae_dir: Path = typer.Option(..., "--vae", help="VAE directo
                     data: str = typer.Option(..., help="population trajectory file (gamma data collect)"),
                     human_data: str = typer.Option("human:train,human:test", help="comma-separated human data"),
                     population_dir: Optional[Path] = typer.Option(None, "--population", help="population to pair "
-                                                                  "VAE partners with (default: the one in --data)"),
+                                                                  "VAE partners with",
+                                                                  show_default="the one in --data"),
                     samplers: str = typer.Option("prior", help="VAE samplers to draw partners from, comma-separated"),
                     per_source: int = typer.Option(40, min=2, help="chunks per member / human split / sampler"),
                     out: Path = typer.Option(Path("runs/latent.png"), help="PNG to write", callback=WRITABLE_FILE),

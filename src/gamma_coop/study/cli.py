@@ -120,9 +120,10 @@ def serve(config: Path = typer.Option(..., help="the study's TOML config"),
 def export(out: Path = typer.Option(..., help="trajectory file (.npz) to write"),
            config: Optional[Path] = typer.Option(None, help="the study's config (names its database)"),
            db: Optional[str] = typer.Option(None, help="or the database's SQLAlchemy URL"),
-           practice: bool = typer.Option(False, help="also export practice games"),
-           incomplete: bool = typer.Option(False, help="also export games that were cut off"),
-           attentive_only: bool = typer.Option(False, help="leave out participants who failed the attention check")):
+           practice: bool = typer.Option(False, "--practice", help="also export practice games"),
+           incomplete: bool = typer.Option(False, "--incomplete", help="also export games that were cut off"),
+           attentive_only: bool = typer.Option(False, "--attentive-only",
+                                               help="leave out participants who failed the attention check")):
     """Export games to the trajectory store, for BC training and `gamma vae finetune --human-data FILE`."""
     _need_study_extra()
     from rich.progress import Progress
@@ -149,7 +150,8 @@ def export(out: Path = typer.Option(..., help="trajectory file (.npz) to write")
 def report(out: Path = typer.Option(Path("study_report"), help="folder for report.md and its PNGs"),
            config: Optional[Path] = typer.Option(None, help="the study's config (names its database)"),
            db: Optional[str] = typer.Option(None, help="or the database's SQLAlchemy URL"),
-           all_participants: bool = typer.Option(False, help="keep participants who failed the attention check")):
+           all_participants: bool = typer.Option(False, "--all-participants",
+                                                 help="keep participants who failed the attention check")):
     """Scores per agent (mean +- SE), Welch t-tests with Holm-Bonferroni, Likert plots: report.md + PNGs."""
     _need_study_extra()
     from gamma_coop.study.report import build_report, write_report
@@ -176,7 +178,8 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. p
          tick_ms: int = typer.Option(150, help="milliseconds per step"),
          horizon: int = typer.Option(400, help="steps in the game"),
          open_browser: bool = typer.Option(True, "--open/--no-open", help="open the game in the browser"),
-         db: Optional[Path] = typer.Option(None, help="SQLite file to keep the game in (default: a temporary one)")):
+         db: Optional[Path] = typer.Option(None, help="SQLite file to keep the game in",
+                                           show_default="a temporary one")):
     """Play one game in the browser with an agent (a local study of one round; Ctrl-C to stop)."""
     _need_study_extra()
     from gamma_coop.study.config import StudyConfigError, parse_config
