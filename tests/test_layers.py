@@ -18,7 +18,7 @@ LAYERS = (
     ("gamma_coop.rl",),
     ("gamma_coop.populations",),
     ("gamma_coop.generative",),
-    ("gamma_coop.presets", "gamma_coop.sources"),
+    ("gamma_coop.presets", "gamma_coop.sources", "gamma_coop.zoo"),
     ("gamma_coop.cooperator",),
     ("gamma_coop.evaluation",),
     ("gamma_coop.pipeline", "gamma_coop.benchmarks"),

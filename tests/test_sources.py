@@ -28,7 +28,7 @@ def test_specs_parse_and_print_back(spec, parsed):
 
 
 @pytest.mark.parametrize("bad, message", [
-    ("runs/fcp", "unknown kind 'runs/fcp'"), ("bc:", "unknown kind 'bc'"), ("zoo:x", "unknown kind 'zoo'"),
+    ("runs/fcp", "unknown kind 'runs/fcp'"), ("bc:", "unknown kind 'bc'"), ("zoo:x", "'x' does not ship"),
     ("population:", "expected population:DIR"), ("vae:", "expected vae:DIR"), ("human:x", "expected human"),
     ("population:runs/a:../b", "bad member id"), ("population::s0", "no directory"),
 ])

@@ -135,11 +135,12 @@ def atomic_write_csv(path: Path, rows: list[dict]) -> None:
     atomic_write_bytes(path, buf.getvalue().encode())
 
 
-def save_checkpoint(path: Path, tree, meta: dict) -> None:
+def save_checkpoint(path: Path, tree, meta: dict, compress: bool = False) -> None:
     buf = io.BytesIO()
     arrays = {f"leaf{i:05d}": value for i, (_, value) in enumerate(_leaves(tree))}
     header = {"format": FORMAT, "paths": [p for p, _ in _leaves(tree)], "meta": meta}
-    np.savez(buf, __header__=np.frombuffer(json.dumps(header).encode(), np.uint8), **arrays)
+    write = np.savez_compressed if compress else np.savez
+    write(buf, __header__=np.frombuffer(json.dumps(header).encode(), np.uint8), **arrays)
     atomic_write_bytes(path, buf.getvalue())
 
 

@@ -307,6 +307,8 @@ def _collect(plan: _Plan) -> dict:
     """The results document of a run whose stages have finished (all but the figures)."""
     cfg, methods = plan.cfg, plan.methods
     results = {"layout": cfg.layout, "preset": cfg.preset, "seeds": cfg.seeds, "partners": list(plan.evaluators),
+               "partner_sources": {name: {"path": str(path), "members": which}
+                                   for name, (path, which) in plan.evaluators.items()},
                "proxy": "bc_test" if plan.has_human else None, "methods": {}, "config": dataclasses.asdict(cfg),
                "human_adaptation_base": plan.base if any(s.family == "gamma-ha" for s in methods.values()) else None,
                "vaes": {name: _vae_summary(path) for name, path in plan.vae_dirs.items()}}

@@ -4,6 +4,7 @@ the pipeline, Cooperator training and the study.
     population:DIR[:WHICH]   a population directory's members: FCP, MEP, CoMeDi, a BC model, a Cooperator
                              (z-conditioned ones too); WHICH is a member id, or train (the members not held
                              out) | heldout | all; without it, the caller's default
+    zoo:LAYOUT/METHOD        an agent shipped with the package (`gamma zoo list`), as zoo:cramped_room/FCP+GAMMA
     vae:DIR[:SAMPLER]        VAE partners, z drawn per episode from SAMPLER: prior (N(0, I)), human, human_diag
     scripted:random | scripted:ACTION   uniformly random, or always one action (N S E W STAY INTERACT)
     human                    a person (a study's human-human round); never loaded as a Partner
@@ -30,8 +31,9 @@ from gamma_coop.partners.base import Partner, constant_partner, random_partner
 from gamma_coop.partners.population import Population, load_population
 from gamma_coop.partners.rollout import Agent
 from gamma_coop.partners.zcond import online_encoder, zcond_partner
+from gamma_coop.zoo import ZooError, zoo_path
 
-KINDS = ("population", "vae", "scripted", "human")
+KINDS = ("population", "zoo", "vae", "scripted", "human")
 HUMAN = "human"
 _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")  # a member id or a sampler name
 
@@ -56,12 +58,18 @@ class PartnerSource:
         if kind not in KINDS:
             if bare is None:
                 raise SourceError(f"partner source {spec!r}: unknown kind {kind!r}; use population:DIR[:WHICH], "
-                                  f"vae:DIR[:SAMPLER], scripted:random|ACTION or {HUMAN!r}")
+                                  f"zoo:LAYOUT/METHOD, vae:DIR[:SAMPLER], scripted:random|ACTION or {HUMAN!r}")
             kind, rest = bare, spec
         if kind == HUMAN or not rest:
             raise SourceError(f"partner source {spec!r}: expected {kind}:" + {
-                "population": "DIR[:WHICH]", "vae": "DIR[:SAMPLER]", "scripted": "random|ACTION", HUMAN: ""}[kind])
-        if kind == "scripted":
+                "population": "DIR[:WHICH]", "zoo": "LAYOUT/METHOD", "vae": "DIR[:SAMPLER]",
+                "scripted": "random|ACTION", HUMAN: ""}[kind])
+        if kind == "zoo":
+            try:
+                zoo_path(rest)  # ships, or the error lists what does
+            except ZooError as err:
+                raise SourceError(f"partner source {spec!r}: {err}") from None
+        if kind in ("scripted", "zoo"):  # a name, not a path
             return cls(kind, "", rest)
         path, which = rest, ""
         if ":" in rest and not Path(rest).exists():
@@ -75,8 +83,8 @@ class PartnerSource:
     def __str__(self) -> str:
         if self.kind == HUMAN:
             return HUMAN
-        if self.kind == "scripted":
-            return f"scripted:{self.which}"
+        if self.kind in ("scripted", "zoo"):
+            return f"{self.kind}:{self.which}"
         return f"{self.kind}:{self.path}" + (f":{self.which}" if self.which else "")
 
     @property
@@ -92,9 +100,9 @@ class PartnerSource:
     def load(self, default: str = "train", temperature: float = 1.0) -> "Loaded":
         """The source as a Partner. `default` is the population members taken when the source names none."""
         try:
-            if self.kind == "population":
-                pop = load_population(Path(self.path))
-                which = self.which or default
+            if self.kind in ("population", "zoo"):
+                pop = load_population(zoo_path(self.which) if self.kind == "zoo" else Path(self.path))
+                which = "all" if self.kind == "zoo" else self.which or default
                 partner, params = population_partner(pop, which)
                 ids = tuple(pop.members[i].id for i in pop.indices(which))
                 return Loaded(self, partner, params, ids, pop.layout, pop.dynamics, pop.horizon,

@@ -11,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from gamma_coop.cli import bench, data, evaluate, run, train, vae
+from gamma_coop.cli import bench, data, evaluate, run, train, vae, zoo
 from gamma_coop.cli.examples import add_examples
 from gamma_coop.study.cli import bench_study, play, study_app  # imports only typer and rich
 
@@ -25,6 +25,7 @@ app.add_typer(evaluate.app, name="eval")
 app.add_typer(vae.app, name="vae")
 app.add_typer(bench.app, name="bench")
 app.add_typer(study_app, name="study")
+app.add_typer(zoo.app, name="zoo")
 app.command("play")(play)
 bench.app.command("study")(bench_study)
 add_examples(app)

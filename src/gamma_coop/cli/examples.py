@@ -49,6 +49,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "study serve": ("gamma study serve --config study.toml --port 8000",),
     "study export": ("gamma study export --config study.toml --out runs/study_games.npz",),
     "study report": ("gamma study report --config study.toml --out study_report",),
+    "zoo list": ("gamma zoo list",),
+    "zoo build": ("gamma zoo build --grid runs/grid --out runs/zoo",),
 }
 
 

@@ -101,6 +101,16 @@ class PolicyNet(nn.Module):
         return jnp.zeros((batch, self.cfg.hidden_size), jnp.float32)
 
 
+def without_critic(params):
+    """PolicyNet params (stacked or not) with the critic torso and the value head zeroed: the same actions (the
+    torsos are separate), in a file that compresses to the actor's size (the agents shipped to play only).
+    Flax names the heads in creation order: Dense_0 the logits, Dense_1 the values."""
+    def zero_critic(path, leaf):
+        names = [getattr(key, "key", None) for key in path]
+        return jnp.zeros_like(leaf) if "critic" in names or names[1:2] == ["Dense_1"] else leaf
+    return jax.tree_util.tree_map_with_path(zero_critic, params)
+
+
 def with_context(obs: jax.Array, features: jax.Array) -> jax.Array:
     """A learner's input with extra features (the z-conditioned Cooperator's estimate of its partner's z):
     appended to a flat observation, or as constant planes of a grid one. obs [..., *S], features [..., D]."""

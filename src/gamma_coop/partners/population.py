@@ -87,11 +87,12 @@ class Population:
 
 
 def save_population(path: Path, *, method: str, layout: str, dynamics: str, horizon: int, net: NetConfig,
-                    members: list[Member], params, config: dict, extra: dict | None = None) -> Path:
+                    members: list[Member], params, config: dict, extra: dict | None = None,
+                    compress: bool = False) -> Path:
     """Write params first, then the manifest (atomically): a directory with a manifest is complete."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(path / PARAMS, params, {"members": len(members)})
+    save_checkpoint(path / PARAMS, params, {"members": len(members)}, compress=compress)
     manifest = {"format": "gamma-population-v1", "method": method, "layout": layout, "dynamics": dynamics,
                 "horizon": horizon, "net": dataclasses.asdict(net), "members": [dataclasses.asdict(m) for m in members],
                 "config": config, "code_version": code_version(), "created": time.strftime("%Y-%m-%dT%H:%M:%S"),

@@ -170,9 +170,13 @@ def report(out: Path = typer.Option(Path("study_report"), help="folder for repor
                   f"{result.excluded} left out")
 
 
-def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. population:runs/fcp:s0-final, "
-                                   "scripted:random, scripted:stay"),
-         layout: str = typer.Option("cramped_room", help="layout name"),
+PLAY_ROOTS = ["."]  # gamma play takes agents from under the current folder (and the zoo)
+
+
+def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. zoo:cramped_room/FCP+GAMMA, "
+                                   "population:runs/fcp:s0-final, scripted:random, scripted:stay"),
+         layout: Optional[str] = typer.Option(None, help="layout name",
+                                              show_default="the agent's, else cramped_room"),
          host: str = typer.Option("127.0.0.1", help="address to listen on"),
          port: int = typer.Option(8000, min=1, max=65535, help="port to listen on"),
          tick_ms: int = typer.Option(150, help="milliseconds per step"),
@@ -184,9 +188,18 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. p
     _need_study_extra()
     from gamma_coop.study.config import StudyConfigError, parse_config
     from gamma_coop.study.server import Runtime
+    if layout is None:  # the agent's own game: read it after the same checks the study makes (agent roots)
+        from gamma_coop.sources import SourceError
+        from gamma_coop.study.agents import AgentSourceError, check_source
+        try:
+            parsed = check_source(agent, Path.cwd(), [(Path.cwd() / root).resolve() for root in PLAY_ROOTS])
+            layout = (None if parsed.kind in ("human", "scripted") else parsed.load(default="all").layout) \
+                or "cramped_room"
+        except (AgentSourceError, SourceError) as err:
+            _fail(str(err))
     database = db.resolve() if db else Path(tempfile.mkdtemp(prefix="gamma-play-")) / "play.db"
     data = {"study": {"title": "gamma play", "database": f"sqlite:///{database}", "tick_ms": tick_ms,
-                      "horizon": horizon, "agent_roots": ["."]},
+                      "horizon": horizon, "agent_roots": PLAY_ROOTS},
             "agents": [{"name": "agent", "source": agent}], "rounds": {"layouts": [layout], "survey": False}}
     try:
         config = parse_config(data, Path.cwd(), "gamma play")

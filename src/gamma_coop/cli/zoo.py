@@ -1,0 +1,47 @@
+"""`gamma zoo`: the trained agents shipped with the package (list them; build a zoo from a finished grid)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+from rich.table import Table
+
+from gamma_coop.cli.common import WRITABLE_FOLDER, console, fail
+
+app = typer.Typer(help="Trained agents shipped with the package: zoo:LAYOUT/METHOD wherever an agent is named.")
+
+
+@app.command("list")
+def zoo_list():
+    """What ships: each agent with the game it plays and the returns its grid run measured for it."""
+    from gamma_coop.zoo import zoo_index
+    index = zoo_index()
+    if not index["entries"]:
+        fail("this installation ships no zoo agents")
+    partners = sorted({p for e in index["entries"] for p in e["measured"]}, key=lambda p: (p != "bc_test", p))
+    table = Table("agent", "member", *[f"vs {p}" for p in partners], "size", title="gamma zoo (returns of that "
+                  "seed in its grid run: mean sparse return over the evaluation episodes)")
+    for e in index["entries"]:
+        measured = [f"{e['measured'][p]:.1f}" if p in e["measured"] else "-" for p in partners]
+        if e["method"] == "bc_test":
+            measured[0] = f"(proxy; action accuracy {e['val_accuracy']:.2f})" if "val_accuracy" in e else "(proxy)"
+        table.add_row(f"zoo:{e['name']}", e["member"], *measured, f"{e['bytes'] / 1024:.0f} KB")
+    console.print(table)
+    console.print(f"made by: {index['command']} (code {index['code_version']}, {index['created']})")
+
+
+@app.command("build")
+def zoo_build(grid: Path = typer.Option(..., help="a `gamma grid --out` folder (its finished layouts are taken)"),
+              out: Path = typer.Option(None, help="zoo folder", show_default="the package's zoo",
+                                       callback=WRITABLE_FOLDER),
+              member: str = typer.Option("seed0", help="which seed of each Cooperator")):
+    """Copy each finished layout's FCP+GAMMA and GAMMA-HA-DFT Cooperators (one seed) and its human proxy."""
+    from gamma_coop.zoo import AGENTS, ZooError, build_zoo
+    try:
+        index = build_zoo(grid, out or AGENTS, member=member, command="gamma zoo " + " ".join(sys.argv[2:]))
+    except ZooError as err:
+        fail(str(err))
+    total = sum(e["bytes"] for e in index["entries"])
+    console.print(f"{len(index['entries'])} agents, {total / 1024:.0f} KB, in {out or AGENTS}")

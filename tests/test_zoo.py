@@ -1,0 +1,62 @@
+"""The zoo: agents copied from a grid play exactly as their originals, are named zoo:LAYOUT/METHOD everywhere
+an agent is named, and `gamma zoo list` shows what ships."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from factories import tiny_population
+from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
+from gamma_coop.partners.population import load_population
+from gamma_coop.zoo import ZooError, build_zoo, zoo_index, zoo_path
+
+
+def _grid(tmp_path):
+    """A grid folder as `gamma grid` leaves it, with one layout's results (members a, b, c of a tiny population)."""
+    coop, proxy = tiny_population(tmp_path / "coop", method="cooperator"), tiny_population(tmp_path / "bc", "bc")
+    (coop / "evaluation.json").write_text(json.dumps({"members": ["a", "b", "c"]}))
+    results = {"layout": "cramped_room", "preset": "quick", "seeds": 3,
+               "methods": {"FCP+GAMMA": {"path": str(coop), "final": {"heldout": [10.0, 20.0, 30.0],
+                                                                      "bc_test": [1.0, 2.0, 3.0]}},
+                           "FCP": {"path": str(coop), "final": {"heldout": [0.0, 0.0, 0.0]}}},
+               "partner_sources": {"bc_test": {"path": str(proxy), "members": "all"}}}
+    (tmp_path / "grid" / "cramped_room").mkdir(parents=True)
+    (tmp_path / "grid" / "cramped_room" / "results.json").write_text(json.dumps(results))
+    return tmp_path / "grid", coop, proxy
+
+
+def test_the_critic_is_zeroed_and_the_actions_are_unchanged():
+    net = NetConfig(obs="featurized", hidden=(8,))
+    params = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, 1)), jnp.zeros((1, 96)), jnp.ones(1, bool))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (4, 96))
+    _, logits, values = PolicyNet(net).apply(params, jnp.zeros((4, 1)), obs, jnp.ones(4, bool))
+    _, logits0, values0 = PolicyNet(net).apply(without_critic(params), jnp.zeros((4, 1)), obs, jnp.ones(4, bool))
+    np.testing.assert_array_equal(logits0, logits)
+    assert not np.any(np.asarray(values0)) and np.any(np.asarray(values))
+
+
+def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path):
+    grid, coop, proxy = _grid(tmp_path)
+    index = build_zoo(grid, tmp_path / "zoo", member="b", command="gamma zoo build --grid grid")
+    names = [e["name"] for e in index["entries"]]
+    assert names == ["cramped_room/FCP+GAMMA", "cramped_room/bc_test"]  # FCP is not a zoo method
+    entry = index["entries"][0]
+    assert entry["member"] == "b" and entry["measured"] == {"heldout": 20.0, "bc_test": 2.0}
+    copied = load_population(zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo"))
+    original = load_population(coop)
+    assert [m.id for m in copied.members] == ["b"] and copied.method == "cooperator"
+    actor = lambda tree: {k: v for k, v in tree["params"].items() if k not in ("critic", "Dense_1")}
+    for got, want in zip(jax.tree.leaves(actor(copied.params)), jax.tree.leaves(actor(original.params))):
+        np.testing.assert_array_equal(got[0], want[1])  # member b's actor, exactly
+    assert copied.manifest["zoo"]["from"] == str(coop)
+    assert [m.id for m in load_population(zoo_path("cramped_room/bc_test", tmp_path / "zoo")).members] == ["a"]
+    assert zoo_index(tmp_path / "zoo")["command"] == "gamma zoo build --grid grid"
+    with pytest.raises(ZooError, match="'cramped_room/MEP' does not ship; the zoo has cramped_room/FCP"):
+        zoo_path("cramped_room/MEP", tmp_path / "zoo")
+    with pytest.raises(ZooError, match="no member 'z'"):
+        build_zoo(grid, tmp_path / "zoo2", member="z")
+    with pytest.raises(ZooError, match="no LAYOUT/results.json"):
+        build_zoo(tmp_path / "coop", tmp_path / "zoo3")
