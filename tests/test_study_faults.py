@@ -65,10 +65,14 @@ def test_sigkill_mid_game_loses_nothing_committed(tmp_path):
         restarted.stop()
 
 
-def test_concurrent_participants_small_load(tmp_path):
+def test_concurrent_participants_small_load_beside_a_hostile_client(tmp_path):
     """The benchmark's small version: 8 scripted participants, 60 steps at the real 150 ms tick, against a small
-    recurrent policy (quicker to compile than the paper's CNN, which `gamma bench study` uses)."""
-    result = run_bench(games=8, horizon=60, tick_ms=150, folder=tmp_path, net=SMALL_NET)
+    recurrent policy (quicker to compile than the paper's CNN, which `gamma bench study` uses), with the hostile
+    client of `gamma bench study --hostile` beside them (its own game is not counted)."""
+    result = run_bench(games=8, horizon=60, tick_ms=150, folder=tmp_path, net=SMALL_NET, hostile=True)
+    hostile = result.hostile
+    assert hostile["posts"] >= 1 and hostile["posts_cut_off"] == hostile["posts"], hostile
+    assert hostile["sockets_refused"] >= 2 and hostile["sockets_closed"] >= 4, hostile  # 4 sockets a session
     assert result.complete == 8 and result.lost_steps == 0 and result.steps_recorded == 8 * 60
     assert result.client_errors == 0
     assert abs(result.tick_p50_ms - 150) < 10, result

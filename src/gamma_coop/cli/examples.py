@@ -45,7 +45,7 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
     "bench data": ("gamma bench data --episodes 100000",),
     "bench cooperator": ("gamma bench cooperator --presets quick,paper",),
     "bench vae": ("gamma bench vae --presets quick,paper --json runs/bench_vae.json",),
-    "bench study": ("gamma bench study --games 20",),
+    "bench study": ("gamma bench study --games 20", "gamma bench study --games 20 --hostile"),
     "study serve": ("gamma study serve --config study.toml --port 8000",),
     "study export": ("gamma study export --config study.toml --out runs/study_games.npz",),
     "study report": ("gamma study report --config study.toml --out study_report",),

@@ -155,6 +155,58 @@ async def scripted_participant(base_url: str, seed: int, key_rate_hz: float = 4.
     return {"token": token, "arrivals": arrivals, "errors": errors, "end": end}
 
 
+HOSTILE_PID = "hostile"
+
+
+async def hostile_client(base_url: str, stop: asyncio.Event, sockets: int = 6, body_mb: int = 100) -> dict:
+    """Beside the games until `stop`: POST bodies of `body_mb` MB with no Content-Length (chunked) to a route, one
+    after another, and, as participant HOSTILE_PID, flood actions on `sockets` websockets at once (reopening
+    each as the server closes it). Counts what the server did about it."""
+    import httpx
+    import websockets
+    seen = {"posts": 0, "posts_cut_off": 0, "sockets_opened": 0, "sockets_refused": 0, "sockets_closed": 0,
+            "messages": 0}
+
+    async def chunks():
+        block = b"x" * 65536
+        for _ in range(body_mb * 16):
+            yield block
+
+    async def posts():
+        async with httpx.AsyncClient(base_url=base_url, timeout=30) as http:
+            while not stop.is_set():
+                seen["posts"] += 1
+                try:
+                    r = await http.post("/api/s/bogus/submit", content=chunks(),
+                                        headers={"Content-Type": "application/json"})
+                    seen["posts_cut_off"] += r.status_code == 413
+                except httpx.HTTPError:  # answered and closed while the body was still coming
+                    seen["posts_cut_off"] += 1
+
+    async with httpx.AsyncClient(base_url=base_url) as http:
+        token = (await http.get("/join", params={"pid": HOSTILE_PID})).headers["location"].rsplit("/", 1)[-1]
+    url = base_url.replace("http", "ws", 1) + f"/ws/{token}"
+
+    async def flood():
+        while not stop.is_set():
+            try:
+                async with websockets.connect(url) as ws:
+                    seen["sockets_opened"] += 1
+                    while not stop.is_set():
+                        await ws.send('{"type": "action", "action": 1}')
+                        seen["messages"] += 1
+                        if seen["messages"] % 50 == 0:
+                            await asyncio.sleep(0)
+            except websockets.exceptions.InvalidStatus:
+                seen["sockets_refused"] += 1
+                await asyncio.sleep(0.2)
+            except websockets.exceptions.ConnectionClosed:
+                seen["sockets_closed"] += 1
+
+    await asyncio.gather(posts(), *[flood() for _ in range(sockets)])
+    return seen
+
+
 @dataclasses.dataclass
 class BenchResult:
     games: int
@@ -174,6 +226,7 @@ class BenchResult:
     load_before: tuple
     load_after: tuple
     other_processes: list
+    hostile: Optional[dict] = None    # what the hostile client sent and the server refused (None: none ran)
 
 
 def busy_processes(limit: int = 5) -> list[str]:
@@ -187,9 +240,11 @@ def busy_processes(limit: int = 5) -> list[str]:
 
 
 def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150, horizon: int = 400,
-              agent: str = "untrained", folder: Optional[Path] = None, net: dict = PAPER_NET,
+              agent: str = "untrained", folder: Optional[Path] = None, net: dict = PAPER_NET, hostile: bool = False,
               progress=lambda message: None) -> BenchResult:
-    from gamma_coop.study.storage import COMPLETE, Database, GameRecord, StepRow
+    """`hostile`: one hostile client beside the games (see `hostile_client`); its own game is left out of the
+    measures."""
+    from gamma_coop.study.storage import COMPLETE, Database, GameRecord, Participant, StepRow
     from sqlalchemy import select
     folder = Path(folder or tempfile.mkdtemp(prefix="study-bench-"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -202,15 +257,21 @@ def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150,
         start = time.monotonic()
 
         async def everyone():
-            return await asyncio.gather(*[scripted_participant(server.url, i) for i in range(games)])
+            stop = asyncio.Event()
+            attack = asyncio.create_task(hostile_client(server.url, stop)) if hostile else None
+            clients = await asyncio.gather(*[scripted_participant(server.url, i) for i in range(games)])
+            stop.set()
+            return clients, (await attack if attack else None)
 
-        clients = asyncio.run(everyone())
+        clients, attacked = asyncio.run(everyone())
         wall = time.monotonic() - start
         load_after = os.getloadavg()
         others = busy_processes()
     db = Database(f"sqlite:///{folder / 'study.db'}")
     with db.session() as s:
-        rows = s.scalars(select(GameRecord)).all()
+        hostile_id = s.scalar(select(Participant.id).where(Participant.external_id == HOSTILE_PID))
+        rows = s.scalars(select(GameRecord).where((GameRecord.participant0_id != hostile_id) |
+                                                  GameRecord.participant0_id.is_(None))).all()
         intervals, recorded = [], 0
         for g in rows:
             at = np.array(s.scalars(select(StepRow.at_ms).where(StepRow.game_id == g.id).order_by(StepRow.t)).all())
@@ -227,4 +288,4 @@ def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150,
         tick_p99_ms=pct(intervals, 99), tick_max_ms=float(intervals.max()) if len(intervals) else float("nan"),
         client_p50_ms=pct(client, 50), client_p99_ms=pct(client, 99),
         client_errors=sum(len(c["errors"]) for c in clients), wall_s=wall, load_before=load_before,
-        load_after=load_after, other_processes=others)
+        load_after=load_after, other_processes=others, hostile=attacked)

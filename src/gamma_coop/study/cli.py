@@ -218,13 +218,16 @@ def bench_study(games: int = typer.Option(20, min=1, help="concurrent scripted p
                 tick_ms: int = typer.Option(150, help="target tick, milliseconds"),
                 horizon: int = typer.Option(400, help="steps per game"),
                 agent: str = typer.Option("untrained", help="'untrained' (the paper's CNN + GRU at its random "
-                                          "initialisation) or an agent source")):
+                                          "initialisation) or an agent source"),
+                hostile: bool = typer.Option(False, "--hostile", help="one hostile client beside the games: "
+                                             "endless 100 MB chunked bodies and a flood on 6 websockets")):
     """Concurrent scripted participants over loopback: tick interval p50/p99 against the target, lost steps."""
     _need_study_extra()
     from gamma_coop.study.bench import run_bench
     with err_console.status("benchmark") as status:
         try:
-            r = run_bench(games, layout, tick_ms, horizon, agent, progress=lambda message: status.update(message))
+            r = run_bench(games, layout, tick_ms, horizon, agent, hostile=hostile,
+                          progress=lambda message: status.update(message))
         except RuntimeError as err:
             _fail(str(err))
     table = Table("measure", "value", "target", title=f"study load: {games} games x {horizon} steps on {layout} "
@@ -238,6 +241,11 @@ def bench_study(games: int = typer.Option(20, min=1, help="concurrent scripted p
     table.add_row("steps recorded / lost", f"{r.steps_recorded} / {r.lost_steps}", "0 lost")
     table.add_row("agent late steps (STAY)", str(r.agent_late_steps), "0")
     table.add_row("errors sent to clients", str(r.client_errors), "0")
+    if r.hostile:
+        h = r.hostile
+        table.add_row("hostile: chunked 100 MB bodies cut off", f"{h['posts_cut_off']}/{h['posts']}", "all")
+        table.add_row("hostile: flood sockets closed / refused", f"{h['sockets_closed']} / {h['sockets_refused']} "
+                      f"of {h['sockets_opened'] + h['sockets_refused']} tries ({h['messages']:,} messages)", "")
     console.print(table)
     console.print(f"load average before {r.load_before[0]:.2f}, after {r.load_after[0]:.2f}; busiest processes: "
                   + "; ".join(r.other_processes))
