@@ -76,7 +76,7 @@ class _SlowAgent:
     def act(self, params, partner_state, state, seat, key):
         self.calls += 1
         self.release.wait(5)
-        return INTERACT, partner_state
+        return INTERACT, partner_state, key
 
 
 def test_a_late_agent_stays_and_never_blocks_the_tick(engine):

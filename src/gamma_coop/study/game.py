@@ -78,9 +78,11 @@ class CompiledAgent:
         partner, env = agent.partner, engine.env
 
         def act(params_i, partner_state, state, seat, key):
+            # the key is split in here: one dispatch a step, not two (agents think beside the game's tick)
+            key, now = jax.random.split(key)
             batch = jax.tree.map(lambda x: x[None], state)
             obs = observe(env, partner.obs, batch)[0, seat]
-            return partner.act(params_i, partner_state, obs, key)
+            return (*partner.act(params_i, partner_state, obs, now), key)
 
         self._act = jax.jit(act)
         self._init = jax.jit(partner.init)
@@ -95,16 +97,17 @@ class CompiledAgent:
 
     def hear(self, params_i, partner_state, state: State, seat: int, other_action: int):
         """The partner state after watching the other player take `other_action` in `state`."""
-        return self._hear(params_i, partner_state, state, jnp.asarray(seat), jnp.asarray(other_action, jnp.int32))
+        return self._hear(params_i, partner_state, state, np.int32(seat), np.int32(other_action))
 
     def start(self, identity: int, key: jax.Array):
         """(params_i, initial partner state) of one identity."""
         params_i = self._select(self.agent.params, jnp.asarray(identity))
         return params_i, self._init(params_i, key)
 
-    def act(self, params_i, partner_state, state: State, seat: int, key) -> tuple[int, object]:
-        action, partner_state = self._act(params_i, partner_state, state, jnp.asarray(seat), key)
-        return int(action), partner_state
+    def act(self, params_i, partner_state, state: State, seat: int, key) -> tuple[int, object, jax.Array]:
+        """(action, partner state, the key for the next step)."""
+        action, partner_state, key = self._act(params_i, partner_state, state, np.int32(seat), key)
+        return int(action), partner_state, key
 
     def warm_up(self) -> None:
         params_i, partner_state = self.start(0, jax.random.PRNGKey(0))
@@ -146,8 +149,8 @@ class AgentSeat:
             before, other_action = self._heard.popleft()
             self._partner_state = self.compiled.hear(self._params, self._partner_state, before, self.seat,
                                                      other_action)
-        self._key, key = jax.random.split(self._key)
-        action, self._partner_state = self.compiled.act(self._params, self._partner_state, state, self.seat, key)
+        action, self._partner_state, self._key = self.compiled.act(self._params, self._partner_state, state,
+                                                                   self.seat, self._key)
         return action
 
 

@@ -20,6 +20,7 @@ import logging
 import secrets
 import shutil
 import tempfile
+import time
 from importlib import resources
 from pathlib import Path
 from typing import Optional, Union
@@ -44,6 +45,7 @@ log = logging.getLogger("gamma_coop.study")
 
 MAX_BODY_BYTES = 64 * 1024
 FLOOD_MESSAGES = 200    # messages refused in a row by the rate limit, after which a socket is closed
+FLOOD_COOLDOWN_S = 10.0  # ... and its session may not open another one for this long (no reconnect storm)
 STATIC = resources.files("gamma_coop.study") / "static"
 
 
@@ -167,9 +169,13 @@ def create_app(runtime: Runtime) -> FastAPI:
     # neither more messages nor more of the server's time
     sockets: collections.Counter = collections.Counter()
     rates: dict[int, RateLimit] = {}
+    flooded_until: dict[str, float] = {}  # token -> when a session closed for flooding may connect again
 
     @app.websocket("/ws/{token}")
     async def game_socket(ws: WebSocket, token: str):
+        if time.monotonic() < flooded_until.get(token, 0.0):  # refused before any other work
+            await ws.close(code=4429, reason="too many messages; wait before reconnecting")
+            return
         participant = await asyncio.to_thread(participants.get, token)
         if participant is None:
             await ws.close(code=4403, reason="unknown session")
@@ -180,13 +186,14 @@ def create_app(runtime: Runtime) -> FastAPI:
             return
         sockets[participant.id] += 1
         try:
-            await _serve_socket(ws, participant, rates.setdefault(participant.id, RateLimit(study.max_messages_per_s)))
+            await _serve_socket(ws, participant, rates.setdefault(participant.id, RateLimit(study.max_messages_per_s)),
+                                token)
         finally:
             sockets[participant.id] -= 1
             if not sockets[participant.id]:
                 del sockets[participant.id], rates[participant.id]
 
-    async def _serve_socket(ws: WebSocket, participant: Participant, limit: RateLimit):
+    async def _serve_socket(ws: WebSocket, participant: Participant, limit: RateLimit, token: str):
         await ws.accept()
         outbox = Outbox()
         attach = asyncio.create_task(games.attach_or_refuse(participant, outbox))
@@ -201,6 +208,10 @@ def create_app(runtime: Runtime) -> FastAPI:
                 if not limit.allow():
                     refused_in_a_row += 1
                     if refused_in_a_row > FLOOD_MESSAGES:  # no browser does this: stop reading it
+                        now = time.monotonic()
+                        for expired in [t for t, until in flooded_until.items() if until < now]:
+                            del flooded_until[expired]
+                        flooded_until[token] = now + FLOOD_COOLDOWN_S
                         await ws.close(code=4429, reason="too many messages")
                         break
                     if refused_in_a_row == 1:  # told once per burst, not once per message
