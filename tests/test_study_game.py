@@ -10,7 +10,8 @@ import jax
 import numpy as np
 import pytest
 
-from gamma_coop.overcooked.state import EAST, INTERACT, NORTH, STAY, WEST
+from gamma_coop.overcooked.layouts import POT
+from gamma_coop.overcooked.state import EAST, INTERACT, NORTH, SOUP, STAY, WEST
 from gamma_coop.study.agents import AgentSourceError, load_agent
 from gamma_coop.study.bench import untrained_population
 from gamma_coop.study.game import AgentSeat, CompiledAgent, Game, engine_for
@@ -58,8 +59,32 @@ def test_the_state_follows_the_env(engine):
         state, _, _ = engine.env.step(None, state, np.array(a))
     for ours, env_state in zip(jax.tree.leaves(game.state), jax.tree.leaves(state)):
         np.testing.assert_array_equal(ours, env_state)
-    encoded = engine.encode(game.state)
+    encoded = engine.encode(game.view)
     assert encoded["t"] == 3 and len(encoded["players"]) == 2
+
+
+def _drawn(engine, state) -> dict:
+    """What the client is to draw, read from the state itself (the oracle of the packed view)."""
+    s, height = jax.device_get(state), engine.env.height
+    players = [[*map(int, s.pos[p]), int(s.dir[p]), int(s.held[p]), *map(int, s.held_soup[p])] for p in range(2)]
+    terrain = engine.env.layout.terrain.T.reshape(-1)
+    objects = [[int(c // height), int(c % height), int(s.obj[c]), *map(int, s.soup[c]), int(s.tick[c]),
+                int(engine.env.layout.recipe_time[tuple(s.soup[c])]) if s.obj[c] == SOUP else 0,
+                int(terrain[c] == POT)] for c in np.nonzero(s.obj)[0]]
+    return {"t": int(s.timestep), "players": players, "objects": objects}
+
+
+def test_the_view_sent_to_the_client_is_the_state(engine):
+    game, _ = _humans(engine)
+    rng = np.random.default_rng(0)
+    seen_soup = False
+    for _ in range(300):  # random play: onions and dishes carried, soups in pots, cooking, delivered
+        game.press(0, int(rng.integers(6)))
+        game.press(1, int(rng.integers(6)))
+        game.tick()
+        assert engine.encode(game.view) == _drawn(engine, game.state)
+        seen_soup |= any(o[2] == SOUP for o in _drawn(engine, game.state)["objects"])
+    assert seen_soup
 
 
 class _SlowAgent:

@@ -4,6 +4,7 @@ extra) is imported only inside the commands, so `gamma --help` works without it.
 from __future__ import annotations
 
 import asyncio
+import gc
 import os
 import tempfile
 import time
@@ -72,6 +73,10 @@ def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: 
 
     from gamma_coop.study.server import create_app
     app = create_app(runtime)
+    # What is loaded by now (JAX, the compiled agents, the app) lives as long as the server: frozen out of the
+    # collector's sight, a full collection scans only what the games allocate (otherwise a pause of many ms)
+    gc.collect()
+    gc.freeze()
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=64 * 1024,
                                            ws_ping_interval=20))
     started = time.monotonic()

@@ -33,40 +33,60 @@ from gamma_coop.study.agents import StudyAgent
 
 class Engine:
     """The env of one (layout, dynamics, horizon), its jitted step and the encoding of states for the client;
-    shared by every game on it."""
+    shared by every game on it. The step also returns the state's `view`: what the client draws, packed in one
+    int32 vector, so a tick costs one dispatch and one small copy to the host (the tick runs on the server's
+    event loop, beside every other game's)."""
 
     def __init__(self, env: Overcooked):
         self.env = env
-        self._step = jax.jit(lambda state, actions: env.step(None, state, actions)[:2])
         self._terrain = env.layout.terrain.T.reshape(-1)      # cell order x * H + y, as the state's
         self._recipe_time = env.layout.recipe_time
 
-    def step(self, state: State, actions: tuple[int, int]) -> tuple[State, float]:
-        state, reward = self._step(state, np.asarray(actions, np.int32))
-        return state, float(reward)
+        def step(state, actions):
+            state, reward = env.step(None, state, actions)[:2]
+            return state, reward, _view(state)
+
+        self._step = jax.jit(step)
+        self._view = jax.jit(_view)
+
+    def step(self, state: State, actions: tuple[int, int]) -> tuple[State, float, np.ndarray]:
+        """(next state, reward, the next state's view)."""
+        state, reward, view = self._step(state, np.asarray(actions, np.int32))
+        return state, float(reward), np.asarray(view)
+
+    def view(self, state: State) -> np.ndarray:
+        return np.asarray(self._view(state))
 
     def warm_up(self) -> None:
+        self.view(self.env.initial_state())
         self.step(self.env.initial_state(), (STAY, STAY))
 
     def layout_message(self) -> dict:
         return {"grid": list(self.env.layout.grid), "width": self.env.width, "height": self.env.height,
                 "name": self.env.layout.name}
 
-    def encode(self, state: State) -> dict:
-        """The compact JSON of a state the client draws: players [x, y, dir, held, onions, tomatoes] and objects
-        [x, y, kind, onions, tomatoes, tick, cook_time, in_pot] (tick -1: idle)."""
-        s = jax.device_get(state)
-        height = self.env.height
-        players = [[int(s.pos[p, 0]), int(s.pos[p, 1]), int(s.dir[p]), int(s.held[p]),
-                    int(s.held_soup[p, 0]), int(s.held_soup[p, 1])] for p in range(2)]
+    def encode(self, view: np.ndarray) -> dict:
+        """The compact JSON of a state's view the client draws: players [x, y, dir, held, onions, tomatoes] and
+        objects [x, y, kind, onions, tomatoes, tick, cook_time, in_pot] (tick -1: idle)."""
+        cells, height = self._terrain.size, self.env.height
+        pos, facing, held, held_soup, obj, soup, tick, (t,) = np.split(view, np.cumsum(
+            [4, 2, 2, 4, cells, 2 * cells, cells]))
+        pos, held_soup, soup = pos.reshape(2, 2), held_soup.reshape(2, 2), soup.reshape(cells, 2)
+        players = [[int(pos[p, 0]), int(pos[p, 1]), int(facing[p]), int(held[p]), int(held_soup[p, 0]),
+                    int(held_soup[p, 1])] for p in range(2)]
         objects = []
-        for c in np.nonzero(s.obj)[0]:
-            onions, tomatoes = (int(v) for v in s.soup[c])
-            is_soup = s.obj[c] == SOUP
-            objects.append([int(c // height), int(c % height), int(s.obj[c]), onions, tomatoes, int(s.tick[c]),
-                            int(self._recipe_time[onions, tomatoes]) if is_soup else 0,
+        for c in np.nonzero(obj)[0]:
+            onions, tomatoes = (int(v) for v in soup[c])
+            objects.append([int(c // height), int(c % height), int(obj[c]), onions, tomatoes, int(tick[c]),
+                            int(self._recipe_time[onions, tomatoes]) if obj[c] == SOUP else 0,
                             int(self._terrain[c] == L.POT)])
-        return {"t": int(s.timestep), "players": players, "objects": objects}
+        return {"t": int(t), "players": players, "objects": objects}
+
+
+def _view(state: State) -> jax.Array:
+    """What the client draws of a state, in one int32 vector (see Engine.encode)."""
+    return jnp.concatenate([state.pos.reshape(-1), state.dir, state.held, state.held_soup.reshape(-1), state.obj,
+                            state.soup.reshape(-1), state.tick, state.timestep[None]]).astype(jnp.int32)
 
 
 class CompiledAgent:
@@ -162,6 +182,7 @@ class Game:
                  tick_s: float, on_step: Callable[["Game", tuple[int, int], float], None] = lambda *a: None):
         self.id, self.engine, self.seats, self.tick_s, self.on_step = game_id, engine, seats, tick_s, on_step
         self.state, self.t, self.score = start, 0, 0.0
+        self.view = engine.view(start)        # what the client draws of `state` (Engine.encode)
         self.horizon = engine.env.horizon
         self._keys: list[Optional[int]] = [None, None]
         self.agent_late_steps = 0
@@ -200,7 +221,7 @@ class Game:
         self._keys = [None, None]
         joint = (actions[0], actions[1])
         before = self.state
-        self.state, reward = self.engine.step(self.state, joint)
+        self.state, reward, self.view = self.engine.step(self.state, joint)
         self.t += 1
         self.score += reward
         self.tick_times.append(time.monotonic())

@@ -47,7 +47,7 @@ class LiveGame:
 
     def state_message(self) -> dict:
         game = self.game
-        return {"type": "state", **game.engine.encode(game.state), "score": game.score,
+        return {"type": "state", **game.engine.encode(game.view), "score": game.score,
                 "left_s": round((game.horizon - game.t) * game.tick_s, 2)}
 
     def start_message(self, seat: int) -> dict:
