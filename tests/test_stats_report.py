@@ -10,7 +10,7 @@ from scipy import stats as scipy_stats
 
 from gamma_coop.evaluation import plots
 from gamma_coop.evaluation.report import results_markdown, write_report
-from gamma_coop.evaluation.stats import (comparisons, holm, hypotheses, normalised, normalised_summary,
+from gamma_coop.evaluation.stats import (across_layouts, comparisons, holm, hypotheses, normalised, normalised_summary,
                                          results_table, welch_greater)
 
 METHODS = {  # name: (family, base, level of its returns)
@@ -92,6 +92,21 @@ def test_welch_degenerate_cases_without_warnings():
         assert welch_greater([0.1, 0.1, 0.1], [0.1, 0.1]) == (0.0, 1.0)
         _, p = welch_greater([1.0, 1.0, 1.0 + 1e-15], [1.0, 1.0, 1.0])   # nearly constant: scipy warns of
         assert 0.0 < p < 1.0                                                # precision loss, kept inside
+        assert all(math.isnan(v) for v in welch_greater([5.0], [1.0, 1.0]))  # one value: undefined, even
+        assert all(math.isnan(v) for v in welch_greater([5.0, 5.0], [1.0]))  # beside a constant side
+        assert welch_greater([1.5, 1.5], [1.0, 1.0]) == (math.inf, 0.0)      # any difference, however small
+
+
+def test_across_layouts_reads_every_layout_past_one_without_the_partner_or_a_test():
+    no_proxy = {**with_finals({"FCP": [10.0, 11.0], "FCP+GAMMA": [50.0, 51.0]}, "heldout"), "layout": "a"}
+    one_seed = {**with_finals({"FCP": [10.0, 11.0, 12.0], "FCP+GAMMA": [50.0], "GAMMA-HA-DFT": [90.0, 91.0, 90.5],
+                               "PPO-BC": [10.0, 11.0, 12.0]}), "layout": "b"}  # FCP+GAMMA vs FCP: untestable
+    clear = {**with_finals({"FCP": [10.0, 11.0, 12.0], "FCP+GAMMA": [50.0, 51.0, 52.0]}), "layout": "c"}
+    counts = across_layouts([no_proxy, one_seed, clear], "bc_test")
+    assert counts[("FCP+GAMMA", "FCP")] == (["c"], ["c"])
+    assert counts[("GAMMA-HA-DFT", "FCP")] == (["b"], ["b"])
+    untested = comparisons(with_finals({"FCP": [], "FCP+GAMMA": [1.0, 2.0]}), "bc_test")[0]
+    assert math.isnan(untested.difference) and math.isnan(untested.p)  # no values: no difference, no test
 
 
 def test_hypotheses_for_the_methods_present():
@@ -150,6 +165,8 @@ def test_normalised_by_the_best_method():
     assert scores["PPO-BC"] == (0.2, 0.0)
     zero = normalised(with_finals({"FCP": [0.0, 0.0], "PPO-BC": [0.0]}), "bc_test")
     assert all(math.isnan(m) for m, _ in zero.values())
+    small = normalised(with_finals({"FCP": [0.25, 0.25], "PPO-BC": [0.5]}), "bc_test")  # any positive best
+    assert small == {"FCP": (0.5, 0.0), "PPO-BC": (1.0, 0.0)}
 
 
 def test_normalised_summary_across_layouts():
