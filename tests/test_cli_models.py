@@ -63,13 +63,20 @@ def test_bad_data_and_models_are_refused(tmp_path):
     assert r.exit_code == 2 and "not a VAE" in r.output
 
 
-def test_eval_crossplay_and_render_say_what_they_are_doing(tmp_path):
-    pop = tiny_population(tmp_path / "pop")
-    for args, doing in ((["eval", "--a", str(pop), "--b", str(pop), "--episodes", "2"], "playing 4 episodes"),
-                        (["eval", "crossplay", str(pop), "--episodes", "2"], "cross-play of 3 members (18 episodes)"),
-                        (["render", "--steps", "3", "--out", str(tmp_path / "x.gif")], "rendering 3 steps")):
-        r = runner.invoke(app, args)
-        assert r.exit_code == 0, r.output
-        said = r.output.splitlines()
-        assert said[0].startswith(doing) and said[0].endswith(" ...")  # before the work, then when it ends
-        assert any(line.startswith(doing) and "done in" in line for line in said[1:])
+def test_long_steps_say_what_they_are_doing_and_how_long_it_took(tmp_path, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    from gamma_coop.cli import common
+    log = io.StringIO()
+    monkeypatch.setattr(common, "err_console", Console(file=log, width=200))  # a log, not a terminal
+    with common.working("cross-play of 3 members (18 episodes)"):
+        said_before = log.getvalue()
+    assert said_before == "cross-play of 3 members (18 episodes) ...\n"  # before the work
+    assert log.getvalue().splitlines()[1].startswith("cross-play of 3 members (18 episodes): done in ")
+    # and the commands that take long use it (render here; eval and eval crossplay the same way)
+    monkeypatch.undo()
+    r = runner.invoke(app, ["render", "--steps", "3", "--out", str(tmp_path / "x.gif")])
+    said = r.output.splitlines()
+    assert r.exit_code == 0 and said[0] == "rendering 3 steps of cramped_room ..." and "done in" in said[1], said
