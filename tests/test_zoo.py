@@ -8,9 +8,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from typer.testing import CliRunner
+
 from factories import tiny_population
+from gamma_coop.cli import app
 from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
 from gamma_coop.partners.population import load_population
+from gamma_coop.sources import PartnerSource, SourceError
 from gamma_coop.zoo import ZooError, build_zoo, zoo_index, zoo_path
 
 
@@ -48,7 +52,8 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path):
     copied = load_population(zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo"))
     original = load_population(coop)
     assert [m.id for m in copied.members] == ["b"] and copied.method == "cooperator"
-    actor = lambda tree: {k: v for k, v in tree["params"].items() if k not in ("critic", "Dense_1")}
+    def actor(tree):
+        return {k: v for k, v in tree["params"].items() if k not in ("critic", "Dense_1")}
     for got, want in zip(jax.tree.leaves(actor(copied.params)), jax.tree.leaves(actor(original.params))):
         np.testing.assert_array_equal(got[0], want[1])  # member b's actor, exactly
     assert copied.manifest["zoo"]["from"] == str(coop)
@@ -60,3 +65,19 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path):
         build_zoo(grid, tmp_path / "zoo2", member="z")
     with pytest.raises(ZooError, match="no LAYOUT/results.json"):
         build_zoo(tmp_path / "coop", tmp_path / "zoo3")
+
+
+def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
+    index = zoo_index()
+    assert index["entries"], "the package ships zoo agents"
+    for entry in index["entries"]:
+        loaded = PartnerSource.parse(f"zoo:{entry['name']}").load()
+        assert loaded.layout == entry["layout"] and len(loaded.identities) == 1
+        assert str(loaded.source) == f"zoo:{entry['name']}"
+    with pytest.raises(SourceError, match="does not ship"):
+        PartnerSource.parse("zoo:no_such_layout/FCP")
+    from gamma_coop.cli.common import population
+    pop, member = population(f"zoo:{index['entries'][0]['name']}")  # what gamma eval --a / --b take
+    assert pop.members[member].id == index["entries"][0]["member"]
+    r = CliRunner().invoke(app, ["zoo", "list"])
+    assert r.exit_code == 0 and all(f"zoo:{e['name']}" in r.output for e in index["entries"]), r.output

@@ -95,12 +95,12 @@ def check_preset(preset: str) -> None:
 
 def population(spec: str):
     """(population, member index) of 'DIR' (its best final training member) or 'DIR:MEMBER' (bare or
-    population:...)."""
+    population:...), or of a zoo agent (zoo:LAYOUT/METHOD)."""
     from gamma_coop.sources import PartnerSource, SourceError
     try:
         source = PartnerSource.parse(spec, bare="population")
-        if source.kind != "population":
-            raise SourceError(f"{spec}: not a population directory")
+        if source.kind not in ("population", "zoo"):
+            raise SourceError(f"{spec}: not a population directory (or zoo:LAYOUT/METHOD)")
         pop = source.load(default="all").population
     except SourceError as err:
         fail(str(err))
