@@ -50,8 +50,8 @@ class ResumableRun:
             raise CheckpointError(f"{self.folder} holds an unfinished {self.what} ({CHECKPOINT}); pass --resume "
                                   f"to continue it or choose another output directory")
         meta = read_checkpoint(self.checkpoint)[0]
-        if meta.get("fingerprint") != self.fingerprint and "config" in meta:
-            changes = config_changes(meta["config"], self.config)
+        changes = config_changes(meta["config"], self.config) if "config" in meta else []
+        if meta.get("fingerprint") != self.fingerprint and changes:  # else: the fingerprints' own message
             raise CheckpointError(f"{self.folder} holds a {self.what} made with other options "
                                   f"({'; '.join(changes)}: checkpoint -> this run); resume it with the options it "
                                   f"was made with, or choose another output directory")
