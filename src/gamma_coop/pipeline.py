@@ -276,7 +276,9 @@ def _submit(cfg: RunConfig, stages: Stages) -> _Plan:
     base = cfg.human_adaptation_base
     populations = {"fcp"} | {s.population(base) for s in methods.values() if s.population(base)}
     pop_dirs = {p: _population_stage(stages, cfg, out, p) for p in sorted(populations)}
-    bc_dirs = _bc_stages(stages, cfg, out) if has_human else {}
+    # bc_test is the human proxy of every run with human data; bc_train only the partner of the methods that train on it
+    splits = ("train", "test") if any(s.source[0] == "bc" for s in methods.values()) else ("test",)
+    bc_dirs = _bc_stages(stages, cfg, out, splits) if has_human else {}
     needed_vaes = {which for kind, which in (s.source for s in methods.values()) if kind == "vae"}
     vae_dirs, vae_stages = {}, {}
     for source in sorted({base if v.startswith("ha-") else v for v in needed_vaes}):
@@ -373,11 +375,11 @@ def _population_stage(stages: Stages, cfg: RunConfig, out: Path, method: str) ->
     return stages.run(f"population-{method}", out / "populations" / method, job.to_dict(), build)
 
 
-def _bc_stages(stages: Stages, cfg: RunConfig, out: Path) -> dict[str, Path]:
+def _bc_stages(stages: Stages, cfg: RunConfig, out: Path, splits: tuple[str, ...]) -> dict[str, Path]:
     from gamma_coop.data import human
     from gamma_coop.partners.bc import fit_bc
     dirs = {}
-    for split in ("train", "test"):
+    for split in splits:
         def build(path, resume, console, split=split):
             fit_bc(human.human_trajectories(split, cfg.layout), f"human:{split}", path, seed=cfg.seed,
                    max_epochs=cfg.bc_epochs, console=console)
