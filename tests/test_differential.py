@@ -12,6 +12,7 @@ from gamma_coop.overcooked.layouts import PAPER_LAYOUTS, load_layout
 TWO_PLAYER = [n for n in layout_names() if load_layout(n).num_players == 2]
 STEPS = 4_000         # on the paper's layouts, both dynamics (rare interleavings: test_simultaneous.py)
 OTHER_STEPS = 1_200   # the other shipped layouts (new dynamics): same rules; rare cases in test_simultaneous.py
+SPARSE_LAYOUTS = {"corridor": 3_000, "small_corridor": 3_000}  # long walks: no shaped event in 1,200 random steps
 EPISODE = 400
 # Interact-heavy random actions make pickups, drops, pots and collisions frequent.
 ACTION_P = np.array([0.14, 0.14, 0.14, 0.14, 0.08, 0.36])
@@ -80,7 +81,7 @@ def _check_layout(name, dynamics, steps=STEPS, seed=0):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", TWO_PLAYER)
 def test_new_dynamics_against_overcooked_ai(name):
-    counts = _check_layout(name, "new", STEPS if name in PAPER_LAYOUTS else OTHER_STEPS)
+    counts = _check_layout(name, "new", STEPS if name in PAPER_LAYOUTS else SPARSE_LAYOUTS.get(name, OTHER_STEPS))
     assert counts["shaped"] > 0 or name in ("you_shall_not_pass",), counts
 
 

@@ -142,6 +142,24 @@ def test_ticks_keep_to_absolute_deadlines(engine):
     assert all(later >= deadline for (deadline, _), later in zip(game.schedule, game.tick_times))
 
 
+def test_games_started_together_tick_at_their_own_phases(engine):
+    """Games with phases 0, 1/3 and 2/3 of the tick, started at the same moment, tick at those offsets of the loop
+    clock's period (the recorded schedule, whatever the machine's jitter), not all at once."""
+    tick_s = 0.03
+    games = [Game(f"g{i}", engine, [None, None], engine.env.initial_state(), tick_s, phase_s=i * tick_s / 3)
+             for i in range(3)]
+    for game in games:
+        game.horizon = 10
+
+    async def together():
+        await asyncio.gather(*[game.run() for game in games])
+    asyncio.run(together())
+    for i, game in enumerate(games):
+        deadlines = np.array([d for d, _ in game.schedule])
+        offsets = (deadlines - i * tick_s / 3) % tick_s
+        np.testing.assert_allclose(np.minimum(offsets, tick_s - offsets), 0, atol=1e-9, err_msg=game.id)
+
+
 def test_population_agent_plays_either_seat(tmp_path, engine):
     path = untrained_population(tmp_path / "runs", "cramped_room", SMALL_NET)
     roots = [(tmp_path / "runs").resolve()]

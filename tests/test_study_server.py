@@ -7,6 +7,7 @@ from pathlib import Path
 import time
 import warnings
 
+import numpy as np
 import pytest
 
 warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testclient`")
@@ -240,6 +241,24 @@ def test_a_socket_that_read_its_participant_before_the_round_ended_cannot_replay
         client.portal.call(attach)
     games = database_rows(client.runtime.config.database_url)["games"]
     assert [(g.step, g.status) for g in games] == [(stale.step, COMPLETE)]
+
+
+def test_consecutive_games_get_phases_spread_over_the_tick(client):
+    """Games the server starts together would tick all at once; it gives the n-th one the phase frac(n x 0.618)
+    of the tick period instead, so that their ticks spread out."""
+    from gamma_coop.study.games import GOLDEN_FRACTION
+    games, started = client.runtime.games, []
+    start_game = games._start_game
+    games._start_game = lambda *a: started.append(start_game(*a)) or started[-1]
+    for pid in ("p1", "p2", "p3"):
+        token = _join(client, pid)
+        for answers in ({"agree": True}, {}):
+            assert submit(client, token, answers).status_code == 200
+        assert play_over_socket(client, token)[0]["status"] == COMPLETE
+    tick_s = client.runtime.config.study.tick_ms / 1e3
+    phases = [live.game.phase_s for live in started]
+    np.testing.assert_allclose(phases, [(n * GOLDEN_FRACTION) % 1.0 * tick_s for n in range(3)])
+    assert len(set(phases)) == 3
 
 
 def test_a_second_tab_waits_beside_the_first_and_nothing_is_skipped(tmp_path):

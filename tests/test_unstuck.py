@@ -4,6 +4,7 @@ over the last k steps, every action it took in them is ruled out. Checked with a
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from gamma_coop.nets.policy import NetConfig, PolicyNet
@@ -49,3 +50,35 @@ def test_unstuck_rules_out_every_action_of_an_unmoved_window(encoding, history):
     for t, ((x, y, facing), want) in enumerate(history):
         action, state = partner.act(params, state, _obs(encoding, x, y, facing), jax.random.PRNGKey(t))
         assert int(action) == want, f"step {t}"
+
+
+def test_by_default_a_policy_partner_samples_and_has_no_unstuck_rule():
+    net = NetConfig(obs="featurized", hidden=(4,), activation="relu")
+    obs = _obs("featurized", 1, 2, N)
+    params = _fixed_policy(net, obs)
+    sampling = policy_partner(net, 1)
+    state = sampling.init(params, jax.random.PRNGKey(0))
+    sampled = {int(sampling.act(params, state, obs, jax.random.PRNGKey(t))[0]) for t in range(200)}
+    assert len(sampled) > 1  # not the argmax (N) every time: softmax(PREFERENCES) gives S ~24%
+    greedy = policy_partner(net, 1, greedy=True)
+    state = greedy.init(params, jax.random.PRNGKey(0))
+    for t in range(6):  # never moving, yet N every step: nothing is ruled out
+        action, state = greedy.act(params, state, obs, jax.random.PRNGKey(t))
+        assert int(action) == N, f"step {t}"
+
+
+@pytest.mark.parametrize("encoding", ["featurized", "lossless"])
+def test_a_recurrent_partner_keeps_its_memory_under_the_rule(encoding):
+    """While the rule does not fire (the player moves every step), a GRU partner with the rule acts and remembers
+    exactly as the same partner without it."""
+    net = NetConfig(obs=encoding, hidden=(8,), gru=4)
+    obs = [_obs(encoding, x, y, N) for x, y in [(1, 1), (1, 2), (2, 2), (3, 2), (3, 1), (2, 1)]]
+    params = PolicyNet(net).init(jax.random.PRNGKey(1), jnp.zeros((1, net.hidden_size)), obs[0][None],
+                                 jnp.ones(1, bool))
+    plain, ruled = policy_partner(net, 1, greedy=True), policy_partner(net, 1, greedy=True, unstuck_steps=2)
+    s_plain, s_ruled = plain.init(params, jax.random.PRNGKey(0)), ruled.init(params, jax.random.PRNGKey(0))
+    for t, o in enumerate(obs):
+        a_plain, s_plain = plain.act(params, s_plain, o, jax.random.PRNGKey(t))
+        a_ruled, s_ruled = ruled.act(params, s_ruled, o, jax.random.PRNGKey(t))
+        assert int(a_plain) == int(a_ruled), f"step {t}"
+        np.testing.assert_array_equal(s_plain, s_ruled[0], err_msg=f"step {t}")

@@ -77,8 +77,9 @@ def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: 
     # collector's sight, a full collection scans only what the games allocate (otherwise a pause of many ms)
     gc.collect()
     gc.freeze()
+    # State messages are a few hundred bytes: compressing each for every client costs the loop more than it saves
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=64 * 1024,
-                                           ws_ping_interval=20))
+                                           ws_ping_interval=20, ws_per_message_deflate=False))
     started = time.monotonic()
 
     async def main():

@@ -179,8 +179,10 @@ class Game:
     plays one step; `run` ticks on schedule until the horizon (or `stop`)."""
 
     def __init__(self, game_id: str, engine: Engine, seats: list[Optional[AgentSeat]], start: State,
-                 tick_s: float, on_step: Callable[["Game", tuple[int, int], float], None] = lambda *a: None):
+                 tick_s: float, on_step: Callable[["Game", tuple[int, int], float], None] = lambda *a: None,
+                 phase_s: Optional[float] = None):
         self.id, self.engine, self.seats, self.tick_s, self.on_step = game_id, engine, seats, tick_s, on_step
+        self.phase_s = phase_s                # run(): tick at this offset in the loop clock's tick period (None: any)
         self.state, self.t, self.score = start, 0, 0.0
         self.view = engine.view(start)        # what the client draws of `state` (Engine.encode)
         self.horizon = engine.env.horizon
@@ -235,7 +237,7 @@ class Game:
         """Tick on absolute deadlines until the horizon or `stop()`. If the loop falls more than a tick behind
         (an overloaded machine), the schedule restarts from now rather than bursting to catch up."""
         loop = asyncio.get_running_loop()
-        deadline, restarted = loop.time() + self.tick_s, True
+        deadline, restarted = self._first_deadline(loop.time()), True
         while not self.done and not self.stopped:
             self.schedule.append((deadline, restarted))
             await asyncio.sleep(max(0.0, deadline - loop.time()))
@@ -247,7 +249,13 @@ class Game:
                 await result
             deadline, restarted = deadline + self.tick_s, False
             if loop.time() > deadline + self.tick_s:
-                deadline, restarted = loop.time() + self.tick_s, True
+                deadline, restarted = self._first_deadline(loop.time()), True
+
+    def _first_deadline(self, now: float) -> float:
+        """A tick from now, or up to one more so that it falls on the game's phase: games given different phases
+        tick at different moments of the period instead of all at once when they started together."""
+        deadline = now + self.tick_s
+        return deadline if self.phase_s is None else deadline + (self.phase_s - deadline) % self.tick_s
 
     def stop(self) -> None:
         self.stopped = True

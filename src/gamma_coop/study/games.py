@@ -26,6 +26,8 @@ from gamma_coop.study.pool import AgentPool
 from gamma_coop.study.storage import (COMPLETE, INCOMPLETE, RUNNING, SKIPPED, Database, GameRecord, Participant,
                                       Recorder, state_to_json)
 
+# Game n ticks at phase frac(n x this) of the tick period: any number of consecutive games spread nearly evenly
+GOLDEN_FRACTION = (5 ** 0.5 - 1) / 2
 
 @dataclass
 class LiveGame:
@@ -207,10 +209,12 @@ class Games:
             agent_seats[agent_seat] = AgentSeat(self.pool.compiled_agent(step.condition, practice), identity,
                                                 agent_seat, jax.random.PRNGKey(int(rng.integers(2 ** 31))),
                                                 self.executor)
+        tick_s = c.study.tick_ms / 1e3
+        phase_s = (self.counts["games"] * GOLDEN_FRACTION) % 1.0 * tick_s  # the n-th game's phase: evenly spread
         self.counts["games"] += 1
         self.recorder.add_game(row)
-        game = Game(row.id, engine, agent_seats, engine.env.initial_state(), c.study.tick_ms / 1e3,
-                    on_step=lambda game, actions, reward: self._record_step(live, actions, reward))
+        game = Game(row.id, engine, agent_seats, engine.env.initial_state(), tick_s,
+                    on_step=lambda game, actions, reward: self._record_step(live, actions, reward), phase_s=phase_s)
         participants = [p.id if p else None for p in seats]
         live = LiveGame(game, participants, "agent" if agent_seat is not None else "human", c.study.countdown_s)
         humans = [self._advance(p, s, 1) for p, s in zip([p for p in seats if p is not None], steps)]
