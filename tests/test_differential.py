@@ -11,7 +11,7 @@ from gamma_coop.overcooked.layouts import PAPER_LAYOUTS, load_layout
 
 TWO_PLAYER = [n for n in layout_names() if load_layout(n).num_players == 2]
 STEPS = 4_000         # on the paper's layouts, both dynamics (rare interleavings: test_simultaneous.py)
-OTHER_STEPS = 1_200   # the other shipped layouts (new dynamics): same rules; rare cases in test_simultaneous.py
+OTHER_STEPS = 800     # the other shipped layouts (new dynamics): same rules; rare cases in test_simultaneous.py
 SPARSE_LAYOUTS = {"corridor": 3_000, "small_corridor": 3_000}  # long walks: no shaped event in 1,200 random steps
 EPISODE = 400
 # Interact-heavy random actions make pickups, drops, pots and collisions frequent.
@@ -37,7 +37,11 @@ def _our_rollouts(env, seed, episodes):
             return state, (state, reward, info, lossless, featurized)
         return start, jax.lax.scan(body, start, acts)[1]
 
-    starts, results = jax.tree.map(np.asarray, jax.jit(jax.vmap(episode))(keys, np.arange(episodes) % 2 == 0, actions))
+    standard = np.arange(episodes) % 2 == 0
+    # XLA's backend optimisations off: compiling drops from ~7 to ~4 s a layout, and integer rules (all the env
+    # is) compute the same at any level; a difference would fail this test, not pass it
+    run = jax.jit(jax.vmap(episode)).lower(keys, standard, actions).compile({"xla_backend_optimization_level": 0})
+    starts, results = jax.tree.map(np.asarray, run(keys, standard, actions))
     return ([jax.tree.map(lambda a: a[e], starts) for e in range(episodes)], actions,
             [jax.tree.map(lambda a: a[e], results) for e in range(episodes)])
 

@@ -20,9 +20,10 @@ from gamma_coop.execution import LocalExecutor, RayExecutor, StageFailed, StageT
 from gamma_coop.grid import GridConfig, run_grid  # noqa: E402
 from gamma_coop.presets import selfplay_config  # noqa: E402
 
-CALL = selfplay_config("quick").steps_per_update * selfplay_config("quick").updates_per_call
-TINY = dict(fcp_seeds=2, heldout=1, population_steps=3 * CALL, bc_epochs=2, cooperator_steps=1, eval_episodes=2,
-            curve_episodes=2, curve_points=2, coverage=False)
+ENVS = 8  # PPO's parallel envs: a quarter of the quick preset's, a quarter of the work per call
+CALL = ENVS * selfplay_config("quick").num_steps * selfplay_config("quick").updates_per_call
+TINY = dict(ppo_envs=ENVS, fcp_seeds=2, heldout=1, population_steps=3 * CALL, bc_epochs=2, cooperator_steps=1,
+            eval_episodes=2, curve_episodes=2, curve_points=2, coverage=False)
 GRID = GridConfig(layouts=("cramped_room", "asymmetric_advantages"), methods=("FCP",), seeds=2, sizes=TINY)
 VICTIM = "cramped_room/population-fcp"
 

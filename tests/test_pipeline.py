@@ -14,7 +14,7 @@ from gamma_coop.pipeline import METHODS, PipelineError, RunConfig, run_pipeline
 TINY = dict(layout="cramped_room", methods=("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA-HA-DFT", "FCP+GAMMA-Z"), seeds=2,
             fcp_seeds=2, heldout=1, population_steps=1, dataset_episodes=8, vae_epochs=1, vae_width=16,
             finetune_epochs=1, bc_epochs=2, cooperator_steps=1, eval_episodes=2, curve_episodes=2, curve_points=2,
-            coverage_episodes=10)
+            coverage_episodes=10, ppo_envs=8)
 
 
 @pytest.mark.slow

@@ -29,6 +29,7 @@ from gamma_coop.artifacts import atomic_write_bytes, fingerprint
 from gamma_coop.execution import LocalExecutor, StageTask
 from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, kl_target, run_sizes,
                                 selfplay_config, vae_config)
+from gamma_coop.rl.ppo import PPOConfig
 from gamma_coop.sources import PartnerSource, population_partner
 
 
@@ -109,6 +110,7 @@ class RunConfig:
     ha_base: Optional[str] = None        # the VAE GAMMA-HA fine-tunes: fcp | mep (None: mep when MEP runs, else fcp)
     coverage: bool = True                # measure the VAEs' novelty (gamma_coop.evaluation.coverage)
     coverage_episodes: int = 200         # per set of the novelty measures
+    ppo_envs: Optional[int] = None       # parallel envs of every PPO run (None: the preset's; fewer: tests, smoke runs)
 
     @classmethod
     def for_preset(cls, preset: str, **overrides) -> "RunConfig":
@@ -121,6 +123,10 @@ class RunConfig:
         if cfg.ha_base not in (None, "fcp", "mep"):
             raise ValueError(f"ha_base must be fcp or mep, not {cfg.ha_base!r}")
         return cfg
+
+    def sized(self, ppo: PPOConfig) -> PPOConfig:
+        """A PPO configuration of the preset with this run's `ppo_envs`."""
+        return ppo if self.ppo_envs is None else dataclasses.replace(ppo, num_envs=self.ppo_envs)
 
     @property
     def human_adaptation_base(self) -> str:
@@ -363,13 +369,13 @@ def _population_stage(stages: Stages, cfg: RunConfig, out: Path, method: str) ->
     from gamma_coop.populations.comedi import ComediJob, train_comedi
     from gamma_coop.populations.selfplay import PopulationJob, train_population
     if method == "comedi":
-        job = ComediJob(cfg.layout, comedi_config(cfg.preset, cfg.layout, cfg.population_steps), cfg.seed,
-                        cfg.comedi_conventions, cfg.comedi_heldout)
+        ppo = cfg.sized(comedi_config(cfg.preset, cfg.layout, cfg.population_steps))
+        job = ComediJob(cfg.layout, ppo, cfg.seed, cfg.comedi_conventions, cfg.comedi_heldout)
         build = lambda path, resume, console: train_comedi(job, path, resume=resume, console=console)
     else:
         runs, heldout = (cfg.fcp_seeds, cfg.heldout) if method == "fcp" else (cfg.mep_members, cfg.mep_heldout)
-        job = PopulationJob(method, cfg.layout, selfplay_config(cfg.preset, cfg.layout, cfg.population_steps),
-                            cfg.seed, runs, heldout, ("init", "mid", "final"),
+        ppo = cfg.sized(selfplay_config(cfg.preset, cfg.layout, cfg.population_steps))
+        job = PopulationJob(method, cfg.layout, ppo, cfg.seed, runs, heldout, ("init", "mid", "final"),
                             entropy_alpha=MEP_ENTROPY_ALPHA if method == "mep" else 0.0)
         build = lambda path, resume, console: train_population(job, path, resume=resume, console=console)
     return stages.run(f"population-{method}", out / "populations" / method, job.to_dict(), build)
@@ -460,7 +466,7 @@ def _coverage_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, vae_
 def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec: Method, pop_dirs: dict,
                       bc_dirs: dict, vae_dirs: dict, vae_stages: dict, base: str) -> Path:
     from gamma_coop.cooperator.train import CooperatorJob, train_cooperator
-    ppo = cooperator_config(cfg.preset, cfg.layout)
+    ppo = cfg.sized(cooperator_config(cfg.preset, cfg.layout))
     if cfg.cooperator_steps is not None:
         ppo = dataclasses.replace(ppo, total_steps=cfg.cooperator_steps)
     kind, which = spec.source
