@@ -29,6 +29,7 @@ from gamma_coop.study.storage import (COMPLETE, INCOMPLETE, RUNNING, SKIPPED, Da
 # Game n ticks at phase frac(n x this) of the tick period: any number of consecutive games spread nearly evenly
 GOLDEN_FRACTION = (5 ** 0.5 - 1) / 2
 
+
 @dataclass
 class LiveGame:
     game: Game
