@@ -99,6 +99,7 @@ def test_the_kl_schedule_steers_validation_kl_into_its_band_and_back():
     cfg = VAETrainConfig(epochs=40, kl_target=32, warmup_epochs=3)
     betas, kls = _controlled(cfg, lambda b: 60 / (1 + 30 * b), 20)  # KL 46 at beta 0.01: above the target
     assert betas[:3] == [0.01] * 3 and max(betas) > 0.02               # warm-up, then beta rises
+    assert betas[3] == pytest.approx(0.01 * cfg.beta_step)              # ... from the first epoch after it
     assert all(0.75 * 32 <= kl <= 0.95 * 32 for kl in kls[-8:])         # ... and is held where KL sits in the band
     assert len(set(betas[-8:])) == 1
     # a latent that cannot carry the target: beta falls below its start to beta_min and stays there
@@ -111,8 +112,9 @@ def test_the_kl_schedule_steers_validation_kl_into_its_band_and_back():
     betas, _ = _controlled(cfg, lambda b: 100.0, 30)
     assert betas[-1] == cfg.beta_end and min(betas) == cfg.beta_start
     # the linear schedule ignores the KL
-    linear = VAETrainConfig(epochs=5, beta_schedule="linear", beta_start=0.0, beta_end=2.0)
-    assert [linear.beta(e, (99.0,) * e, (1.0,) * e) for e in range(5)] == [0.0, 0.5, 1.0, 1.5, 2.0]
+    linear = VAETrainConfig(epochs=4, beta_schedule="linear", beta_start=0.5, beta_end=2.0)
+    assert [linear.beta(e, (99.0,) * e, (1.0,) * e) for e in range(4)] == pytest.approx([0.5, 1.0, 1.5, 2.0])
+    assert VAETrainConfig(epochs=1, beta_schedule="linear", beta_start=0.5, beta_end=2.0).beta(0) == 2.0
 
 
 def test_training_on_a_toy_serves_a_model_at_its_kl_target(sequences, tmp_path):
