@@ -163,6 +163,10 @@ def test_kl_target_selection_by_hand():
     # an epoch far under a target with a better likelihood is served only where no epoch lies in 0.7 - 1 x it
     val_ll, val_kl = val_ll + [-0.8], val_kl + [5.0]
     assert select_epochs(val_ll, val_kl, (10, 22, 32, 46, 100)) == [5, 3, 2, 4, 5]
+    # the band is [band x t, t): a KL of exactly band x t is in it, a KL of exactly t is not (nor is it under t)
+    val_ll, val_kl = [-0.1, -1.0, -0.2], [20.0, 10.0, 3.0]
+    assert select_epochs(val_ll, val_kl, (20,), band=0.5) == [1]
+    assert select_epochs(val_ll, val_kl, (20,), band=0.9) == [2]
 
 
 def test_vae_trains_selects_resumes_and_serves_a_partner(env, dataset, tmp_path):
