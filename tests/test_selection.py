@@ -108,6 +108,9 @@ def test_the_kl_schedule_steers_validation_kl_into_its_band_and_back():
     # ... while one that can at a beta under the start gets there: KL 20 at 0.01, 26 at 0.004 (in the band)
     betas, kls = _controlled(cfg, lambda b: 30 / (1 + 50 * b), 20)
     assert all(0.75 * 32 <= kl <= 0.95 * 32 for kl in kls[-8:]) and betas[-1] < cfg.beta_start
+    # a KL exactly at either edge of the band is in it: beta holds
+    for edge in cfg.kl_band:
+        assert set(_controlled(cfg, lambda b: edge * cfg.kl_target, 10)[0]) == {cfg.beta_start}
     # beta never leaves [beta_min, beta_end], even for a KL that no beta brings down
     betas, _ = _controlled(cfg, lambda b: 100.0, 30)
     assert betas[-1] == cfg.beta_end and min(betas) == cfg.beta_start
