@@ -13,7 +13,8 @@ from gamma_coop.partners import constant_partner, mix_partners, policy_partner, 
 from gamma_coop.partners.rollout import Agent, evaluate_pair, play
 from gamma_coop.populations.selfplay import population_entropy_bonus, prioritised_probs
 from gamma_coop.rl.loop import init_runs
-from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, PPOConfig, Scenario, explained_variance, gae, make_trainer
+from gamma_coop.rl.ppo import (SELF_PLAY, EnvKind, PPOConfig, Scenario, explained_variance, gae, make_trainer,
+                               shaping_weight)
 
 TINY = PPOConfig(num_envs=4, num_steps=16, horizon=16, total_steps=64 * 2, epochs=1, minibatches=2,
                  updates_per_call=2, net=NetConfig(obs="featurized", hidden=(16,)))
@@ -93,6 +94,10 @@ def test_shaping_weight_anneals_to_zero():
     runner = jax.jit(trainer.init)(jax.random.PRNGKey(0))
     _, metrics = jax.jit(trainer.train)(runner)
     np.testing.assert_allclose(np.asarray(metrics["shaping_weight"]), [0.5, 0.0])
+    steps = jnp.array([0, 1, 2, 3, 4, 8])  # linear from 1 to 0 over the horizon, then 0, for any horizon
+    np.testing.assert_allclose(shaping_weight(dataclasses.replace(TINY, shaping_horizon=4), steps),
+                               [1, 0.75, 0.5, 0.25, 0, 0])
+    np.testing.assert_allclose(shaping_weight(dataclasses.replace(TINY, shaping_horizon=1), steps), [1, 0, 0, 0, 0, 0])
 
 
 def test_partners_drawn_per_episode_from_partner_probs():
