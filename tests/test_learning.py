@@ -45,5 +45,6 @@ def test_a_cooperator_learns_to_play_with_a_fixed_partner(selfplay, tmp_path):
     after = Agent(*population_partner(coop))
     untrained = evaluate_pair(env, before, partner, EPISODES, jax.random.PRNGKey(2)).mean
     trained = evaluate_pair(env, after, partner, EPISODES, jax.random.PRNGKey(2)).mean
-    assert trained >= untrained + 20, (untrained, trained)  # measured here: 103.8 -> 139.4
+    # measured on this machine: 104.4 -> 149.4 as the suite compiles (103.8 -> 139.4 optimised); self-play 229.4
+    assert trained >= untrained + 20, (untrained, trained)
     assert np.isfinite(result.history[-1][0]["explained_variance"])
