@@ -38,9 +38,7 @@ def _our_rollouts(env, seed, episodes):
         return start, jax.lax.scan(body, start, acts)[1]
 
     standard = np.arange(episodes) % 2 == 0
-    # XLA's backend optimisations off: compiling drops from ~7 to ~4 s a layout, and integer rules (all the env
-    # is) compute the same at any level; a difference would fail this test, not pass it
-    run = jax.jit(jax.vmap(episode)).lower(keys, standard, actions).compile({"xla_backend_optimization_level": 0})
+    run = jax.jit(jax.vmap(episode))  # compiled as the whole suite is (conftest): the env's integer rules are exact
     starts, results = jax.tree.map(np.asarray, run(keys, standard, actions))
     return ([jax.tree.map(lambda a: a[e], starts) for e in range(episodes)], actions,
             [jax.tree.map(lambda a: a[e], results) for e in range(episodes)])
