@@ -1,6 +1,7 @@
 """The PPO objective term by term against a plain numpy computation on a tiny batch: the clipped surrogate on
 both sides of the clip, clipped and Huber value losses, value normalisation, the entropy bonus, per-sample loss
-weights over the trained samples, the critic head of each env kind; and advantages normalised per env kind."""
+weights over the trained samples, the critic head of each env kind, the reported KL and clip fraction; and advantages
+normalised per env kind."""
 
 import dataclasses
 
@@ -55,7 +56,8 @@ def _expected(cfg, batch, stats):
     mean_of = lambda x: (batch["weight"] * x).sum() / n
     return {"loss": mean_of(pg) + cfg.vf_coef * mean_of(vl) - cfg.ent_coef * mean_of(entropy),
             "policy_loss": mean_of(pg), "value_loss": mean_of(vl), "entropy": mean_of(entropy),
-            "clip_fraction": (batch["mask"] * (np.abs(ratio - 1) > cfg.clip_eps)).sum() / n}
+            "clip_fraction": (batch["mask"] * (np.abs(ratio - 1) > cfg.clip_eps)).sum() / n,
+            "approx_kl": (batch["mask"] * ((ratio - 1) - np.log(ratio))).sum() / n}
 
 
 @pytest.mark.parametrize("value_loss, value_norm", [("clipped", False), ("huber", False), ("clipped", True),
@@ -69,9 +71,14 @@ def test_the_objective_matches_numpy(value_loss, value_norm):
     loss, metrics = ppo_loss(cfg, LOGITS, VALUES, batch, stats)
     expected = _expected(cfg, batch, stats)
     assert float(loss) == pytest.approx(expected["loss"], rel=1e-5)
-    for key in ("policy_loss", "value_loss", "entropy", "clip_fraction"):
+    for key in ("policy_loss", "value_loss", "entropy", "clip_fraction", "approx_kl"):
         assert float(metrics[key]) == pytest.approx(expected[key], rel=1e-5, abs=1e-7), key
     assert float(metrics["clip_fraction"]) == pytest.approx(5 / 7)  # four outside the clip, one masked out
+    one = np.zeros((L, N))
+    one[0, 2] = 1  # a single trained sample: every mean is its own value
+    batch = _batch(one, one)
+    loss, _ = ppo_loss(cfg, LOGITS, VALUES, batch, stats)
+    assert float(loss) == pytest.approx(_expected(cfg, batch, stats)["loss"], rel=1e-5)
 
 
 def test_the_surrogate_is_pessimistic_on_both_sides_of_the_clip():
