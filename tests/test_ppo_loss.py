@@ -104,11 +104,14 @@ def _value_loss_on(values, head, batch):
 
 
 def test_advantages_are_normalised_within_each_env_kind():
-    adv = rng.normal(size=(5, 4, 2)) * np.array([1.0, 1.0, 10.0, 10.0])[None, :, None] + 3.0
-    mask = (rng.random((5, 4, 2)) < 0.8).astype(np.float32)
-    kinds = np.array([0, 0, 1, 1])
-    out = np.asarray(_normalise_per_kind(adv.astype(np.float32), mask, kinds, 2))
-    for k in (0, 1):
+    adv = rng.normal(size=(5, 6, 2)) * np.array([1.0, 1.0, 10.0, 10.0, 100.0, 100.0])[None, :, None] + 3.0
+    mask = (rng.random((5, 6, 2)) < 0.8).astype(np.float32)
+    mask[:, 4:] = 0
+    mask[2, 5, 1] = 1  # the third kind has one trained sample: it normalises to 0
+    kinds = np.array([0, 0, 1, 1, 2, 2])  # three kinds, as CoMeDi's (two would hide a kind pooled with the others)
+    out = np.asarray(_normalise_per_kind(adv.astype(np.float32), mask, kinds, 3))
+    assert out[2, 5, 1] == 0
+    for k in (0, 1, 2):
         m = (mask > 0) & (kinds == k)[None, :, None]
         np.testing.assert_allclose(out[m], (adv[m] - adv[m].mean()) / (adv[m].std() + 1e-8), rtol=1e-4, atol=1e-5)
     np.testing.assert_array_equal(out[mask == 0], adv[mask == 0].astype(np.float32))  # untrained: untouched
