@@ -79,6 +79,20 @@ def test_the_objective_matches_numpy(value_loss, value_norm):
     batch = _batch(one, one)
     loss, _ = ppo_loss(cfg, LOGITS, VALUES, batch, stats)
     assert float(loss) == pytest.approx(_expected(cfg, batch, stats)["loss"], rel=1e-5)
+    # targets of small variance: normalised by the floor of 1e-2 on the variance, not by a larger one
+    small = np.asarray(_update_value_stats(np.zeros(3), batch["target"] * 0.01, mask))
+    loss, _ = ppo_loss(cfg, LOGITS, VALUES, batch, small)
+    assert float(loss) == pytest.approx(_expected(cfg, batch, small)["loss"], rel=1e-5)
+
+
+def test_value_statistics_are_moving_moments_of_the_trained_targets():
+    targets = np.array([[1.0, 2.0, 3.0, 100.0]], np.float32)
+    mask = np.array([[1, 1, 1, 0]], np.float32)
+    np.testing.assert_allclose(_update_value_stats(np.zeros(3), targets, mask), 0.001 * np.array([2.0, 14 / 3, 1.0]),
+                               rtol=1e-5)
+    one = np.array([[0, 1, 0, 0]], np.float32)  # one trained sample: its moments
+    np.testing.assert_allclose(_update_value_stats(np.array([1.0, 2.0, 1.0]), targets, one),
+                               0.999 * np.array([1.0, 2.0, 1.0]) + 0.001 * np.array([2.0, 4.0, 1.0]), rtol=1e-5)
 
 
 def test_the_surrogate_is_pessimistic_on_both_sides_of_the_clip():
