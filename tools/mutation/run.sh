@@ -14,7 +14,7 @@ WORK=${1:-/tmp/gamma-mutation}; shift || true
 PY=$REPO/.venv/bin/python
 export JAX_PLATFORMS=cpu JAX_COMPILATION_CACHE_DIR=$WORK/xla XLA_FLAGS=--xla_backend_optimization_level=0
 mkdir -p "$WORK"
-[ -x "$WORK/venv/bin/mutmut" ] || { python3 -m venv "$WORK/venv" && "$WORK/venv/bin/pip" install -q mutmut==2.5.1; }
+[ -x "$WORK/venv/bin/mutmut" ] || { python3 -m venv "$WORK/venv" && "$WORK/venv/bin/pip" install -q "mutmut[patch]==2.5.1"; }
 
 run_target() {  # name file functions tests...
     local name=$1 file=$2 funcs=$3; shift 3
@@ -31,6 +31,8 @@ run_target() {  # name file functions tests...
     echo "== $name: $(date)  runner: $runner"
     "$WORK/venv/bin/mutmut" run --paths-to-mutate "$file" --use-patch-file target.patch --runner "$runner" \
         --tests-dir tests --simple-output --no-progress
+    # mutmut's exit status is a bit mask (2 survived, 4 timed out, 8 suspicious); bit 1 is its own failure
+    if (( $? & 1 )); then echo "== $name: mutmut failed; rerun to continue from its cache"; return; fi
     "$WORK/venv/bin/mutmut" results > results.txt 2>&1
     echo "== $name done: $(date)"
 }
