@@ -77,6 +77,25 @@ def test_grid_report_has_every_layout_and_the_across_layout_line(tmp_path):
     sds = " | ".join(f"{np.std(fcp[p], ddof=1):.1f}" for p in ("bc_test", "heldout"))
     assert f"| cramped_room | FCP | {sds} |" in md  # the seed-to-seed spread
     assert report.read_text().count("data:image/png;base64") == 2
+    # at a glance: methods x layouts; PPO-BC not judged on the proxy it was trained against
+    assert "| method | cramped_room | coordination_ring | normalised, mean over layouts (n) |" in md
+    glance_proxy = md.split("### with bc_test")[1].split("![")[0]
+    assert "| FCP+GAMMA | **85.6 ± 2.1** | 39.2 ± 1.1 |" in glance_proxy and "PPO-BC" not in glance_proxy
+    glance_heldout = md.split("### with heldout")[1].split("![")[0]
+    assert "| PPO-BC | 58.2 ± 1.1 | 57.9 ± 1.9 | - | 0.73 ± 0.02 (2) |" in glance_heldout
+
+
+def test_grid_report_sums_the_stage_times_per_kind(tmp_path):
+    grid = grid_document()
+    grid["layouts"][0]["stages"] = {"population-fcp": 100.0, "population-mep": 50.0, "vae-fcp": 200.0,
+                                    "vae-mep-dft": 7.0, "cooperator-fcp": 30.0, "cooperator-fcp-gamma": 40.0}
+    write_grid_report(grid, tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "| stage kind | cramped_room | coordination_ring | multi_strategy_counter | all layouts |" in md
+    assert "| population | 150 | 120 | 120 | **390** |" in md
+    assert "| vae fine-tuning | 7 | - | - | **7** |" in md and "| vae | 200 | 200 | 200 | **600** |" in md
+    assert "| cooperator | 70 | - | - | **70** |" in md
+    assert "| **total** | **427** | **330** | **330** | **1087** |" in md
 
 
 def test_grid_config_and_layouts():

@@ -81,6 +81,8 @@ def test_ray_grid_equals_the_in_process_one_even_after_a_worker_is_killed(tmp_pa
         stop.set()
         killer.join()
     assert killed, "the population stage finished before its worker could be killed"
+    victim = json.loads((tmp_path / "ray" / "cramped_room" / "stages" / "population-fcp.json").read_text())
+    assert victim["attempts"] == 2  # the killed attempt's time up to its checkpoint is in the record's wall_s
     assert _finals(remote) == _finals(local)  # digit for digit
     for layout in GRID.layouts:
         a = json.loads((tmp_path / "local" / layout / "results.json").read_text())

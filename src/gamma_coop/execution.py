@@ -40,7 +40,9 @@ class StageTask:
 
 
 def execute(task: StageTask, console: Console) -> dict:
-    """Run one stage to completion and write its record; returns the record."""
+    """Run one stage to completion and write its record; returns the record. The record's `wall_s` counts every
+    attempt whose work the artifact keeps: an interrupted attempt up to its last checkpoint, then the one that
+    finished (an attempt of a stage that starts over counts nothing)."""
     resume = False
     if task.path.exists():
         if task.resumable:
@@ -49,13 +51,41 @@ def execute(task: StageTask, console: Console) -> dict:
             shutil.rmtree(task.path)
         else:
             task.path.unlink()
+    earlier = _earlier_attempts(task, resume)
     start = time.perf_counter()
     task.build(task.path, resume, console)
-    record = {"fingerprint": task.fingerprint, "path": str(task.path), "wall_s": time.perf_counter() - start,
-              "host": socket.gethostname(), "config": task.config}
-    task.record_path.parent.mkdir(parents=True, exist_ok=True)
+    wall_s = sum(a["seconds"] for a in earlier) + time.perf_counter() - start
+    record = {"fingerprint": task.fingerprint, "path": str(task.path), "wall_s": wall_s,
+              "host": socket.gethostname(), "attempts": len(earlier) + 1, "config": task.config}
     atomic_write_bytes(task.record_path, json.dumps(record, indent=1, default=str).encode())
+    _attempts_path(task).unlink(missing_ok=True)
     return record
+
+
+def _earlier_attempts(task: StageTask, resume: bool) -> list[dict]:
+    """The attempts before this one, each with the seconds it kept, and this one's start noted in
+    OUT/stages/NAME.attempts.json. An interrupted attempt kept the time from its start to the newest file it
+    left in the artifact (its last checkpoint); when this attempt starts over, none is kept."""
+    path = _attempts_path(task)
+    attempts = json.loads(path.read_text()) if path.exists() else []
+    if attempts and attempts[-1].get("seconds") is None:
+        newest = max((f.stat().st_mtime for f in _files(task.path)), default=attempts[-1]["start"])
+        attempts[-1]["seconds"] = max(0.0, newest - attempts[-1]["start"])
+    earlier = attempts if resume else []
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, json.dumps(earlier + [{"start": time.time(), "host": socket.gethostname(),
+                                                     "seconds": None}], indent=1).encode())
+    return earlier
+
+
+def _attempts_path(task: StageTask) -> Path:
+    return task.record_path.with_suffix(".attempts.json")
+
+
+def _files(path: Path) -> list[Path]:
+    if path.is_file():
+        return [path]
+    return [f for f in path.rglob("*") if f.is_file()] if path.is_dir() else []
 
 
 class LocalExecutor:

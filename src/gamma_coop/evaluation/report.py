@@ -21,7 +21,7 @@ import numpy as np
 from gamma_coop.evaluation import plots
 from gamma_coop.evaluation.coverage import TABLE_HEADERS, table_rows
 from gamma_coop.evaluation.stats import (ALPHA, across_layouts, comparisons, exploits_proxy, final_values,
-                                         results_table)
+                                         normalised_summary, results_table)
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:0.5em 0 1.5em}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
@@ -103,10 +103,15 @@ def _grid_summary_blocks(grid: dict, out: Path) -> list[Block]:
                   f"{', '.join(r['layout'] for r in documents)}; methods {', '.join(cfg['methods'])} (those "
                   f"needing human data only where the 2019 trials exist)."),
         Heading(2, "Across layouts")]
+    blocks.append(Paragraph("Final return per method and layout, mean ± SE over seeds (the best of each layout in "
+                            "bold), and its return normalised by the best method of each layout, averaged over the "
+                            "layouts where it ran. With the human proxy, the methods trained against a model of "
+                            "the same humans are left out (the paper's protocol)."))
     for partner in partners:
-        blocks.append(Figure(f"Final return with {partner}, normalised by the best method of each layout "
-                             f"(mean ± SE over seeds)", plots.layout_bars(documents, partner,
-                                                                        out / "figures" / f"layouts_{partner}.png")))
+        blocks += [Heading(3, f"with {partner}"), _glance_table(documents, partner),
+                   Figure(f"Final return with {partner}, normalised by the best method of each layout "
+                          f"(mean ± SE over seeds)", plots.layout_bars(documents, partner,
+                                                                     out / "figures" / f"layouts_{partner}.png"))]
     rows = []
     for partner in partners:
         for (a, b), (significant, tested) in across_layouts(documents, partner).items():
@@ -130,6 +135,29 @@ def _grid_summary_blocks(grid: dict, out: Path) -> list[Block]:
                          "moves it as much); a difference of that size from one seed is not evidence."),
                Table(["layout", "method"] + [f"SD vs {p}" for p in partners], spread)]
     return blocks
+
+
+def _glance_table(documents: list[dict], partner: str) -> Table:
+    """Methods x layouts with `partner`: the grid's results in one table."""
+    documents = [results for results in documents if partner in results["partners"]]
+    judged = {results["layout"]: {row.method: row.scores[partner] for row in results_table(results)
+                                  if not (partner == results.get("proxy") and exploits_proxy(results, row.method))}
+              for results in documents}
+    best = {layout: max((s.mean for s in scores.values() if not math.isnan(s.mean)), default=math.nan)
+            for layout, scores in judged.items()}
+    summary = normalised_summary(documents, partner)
+    methods = list(dict.fromkeys(name for scores in judged.values() for name in scores))
+    rows = []
+    for name in methods:
+        line = [Cell(name)]
+        for layout, scores in judged.items():
+            s = scores.get(name)
+            line.append(Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}", s.mean == best[layout]) if s
+                        else Cell("-"))
+        mean, se, count = summary.get(name, (math.nan, math.nan, 0))
+        line.append(Cell(f"{_num(mean, '.2f')} ± {_num(se, '.2f')} ({count})"))
+        rows.append(line)
+    return Table(["method"] + list(judged) + ["normalised, mean over layouts (n)"], rows)
 
 
 def _grid_vae_blocks(documents: list[dict]) -> list[Block]:
@@ -162,10 +190,28 @@ def _grid_timing_blocks(grid: dict) -> list[Block]:
                          Cell("yes" if stage in cached else ""), Cell(hosts.get(stage, "?"))])
         rows.append([Cell(results["layout"], True), Cell("total", True), Cell(f"{sum(stages.values()):.1f}", True),
                      Cell(""), Cell("")])
+    kinds: dict[str, dict[str, float]] = {}
+    for results in grid["layouts"]:
+        for stage, seconds in (results.get("stages") or {}).items():
+            per_layout = kinds.setdefault(_stage_kind(stage), {})
+            per_layout[results["layout"]] = per_layout.get(results["layout"], 0.0) + seconds
+    layouts = [results["layout"] for results in grid["layouts"]]
+    by_kind = [[Cell(kind)] + [Cell(f"{per_layout[layout]:.0f}" if layout in per_layout else "-") for layout in layouts]
+               + [Cell(f"{sum(per_layout.values()):.0f}", True)] for kind, per_layout in kinds.items()]
+    totals = [sum(per_layout.get(layout, 0.0) for per_layout in kinds.values()) for layout in layouts]
+    by_kind.append([Cell("total", True)] + [Cell(f"{t:.0f}", True) for t in totals + [sum(totals)]])
     return [Heading(2, "Timings"),
             Paragraph(f"Wall seconds of each stage when it ran (kept from an earlier run: its first time), and the "
-                      f"host it ran on; the grid took {grid.get('wall_s', math.nan):.0f} s this time."),
+                      f"host it ran on; the grid took {grid.get('wall_s', math.nan):.0f} s this time. First the "
+                      f"sums per kind of stage."),
+            Table(["stage kind"] + layouts + ["all layouts"], by_kind),
             Table(["layout", "stage", "wall seconds", "kept", "host"], rows)]
+
+
+def _stage_kind(stage: str) -> str:
+    """`cooperator-fcp-gamma` -> cooperator; a fine-tuned VAE (`vae-mep-dft`) is its own kind."""
+    kind, _, rest = stage.partition("-")
+    return "vae fine-tuning" if kind == "vae" and rest.endswith(("-dft", "-fft")) else kind
 
 
 def results_markdown(results: dict) -> str:
