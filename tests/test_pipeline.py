@@ -1,7 +1,9 @@
 """`gamma run` end to end at a tiny size: every stage runs, the report is written, a rerun keeps every stage,
-a changed configuration and an interrupted stage are refused, and --resume finishes the interrupted stage."""
+a changed configuration, an interrupted stage and a moved run are refused, and --resume finishes the
+interrupted stage."""
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -54,6 +56,10 @@ def test_tiny_pipeline_end_to_end(tmp_path):
     # it continued from its last checkpoint (all calls done): the same Cooperator, not a new one
     after = np.load(tmp_path / "cooperators" / "fcp-gamma" / "params.npz")
     assert all(np.array_equal(after[k], v) for k, v in params.items())
+
+    moved = shutil.copytree(tmp_path, tmp_path.parent / f"{tmp_path.name}-moved")
+    with pytest.raises(PipelineError, match=f"cooperator-fcp: .* was made at {tmp_path}/cooperators/fcp"):
+        run_pipeline(cfg, moved)  # its stages name what they read by path: refused, not mixed
 
 
 def test_run_refuses_unknown_methods(tmp_path):

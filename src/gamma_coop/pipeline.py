@@ -165,6 +165,10 @@ class Stages:
             if record["fingerprint"] != fp and derived:
                 record_path.unlink()
                 shutil.rmtree(path, ignore_errors=True)
+            elif record["fingerprint"] != fp and record["path"] != str(path):
+                raise PipelineError(f"stage {name}: {path} was made at {record['path']}, and its configuration names "
+                                    f"the artifacts it read by that path; finish this run where it was made, or "
+                                    f"delete {path} and {record_path} to redo the stage here")
             elif record["fingerprint"] != fp:
                 raise PipelineError(f"stage {name}: {path} was made with another configuration; use another --out "
                                     f"or delete {path} and {record_path}")
