@@ -47,6 +47,7 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path):
     index = build_zoo(grid, tmp_path / "zoo", member="b", command="gamma zoo build --grid grid")
     names = [e["name"] for e in index["entries"]]
     assert names == ["cramped_room/FCP+GAMMA", "cramped_room/bc_test"]  # FCP is not a zoo method
+    assert index["layouts"] == ["cramped_room"]
     entry = index["entries"][0]
     assert entry["member"] == "b" and entry["measured"] == {"heldout": 20.0, "bc_test": 2.0}
     copied = load_population(zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo"))

@@ -72,7 +72,8 @@ def build_zoo(grid: Path, out: Path = AGENTS, methods: Sequence[str] = ZOO_METHO
         proxy = results.get("partner_sources", {}).get(PROXY)
         if proxy:
             entries.append(_copy(Path(proxy["path"]), None, out, layout, PROXY, {}))
-    index = {"grid": str(grid), "grid_config": _grid_config(Path(grid)), "command": command,
+    index = {"grid": str(grid), "layouts": [path.parent.name for path in layouts],
+             "grid_config": _grid_config(Path(grid)), "command": command,
              "code_version": code_version(), "created": time.strftime("%Y-%m-%dT%H:%M:%S"), "entries": entries}
     atomic_write_bytes(Path(out) / INDEX, json.dumps(index, indent=1).encode())
     return index
@@ -103,5 +104,7 @@ def _copy(source: Path, member: str | None, out: Path, layout: str, method: str,
 
 
 def _grid_config(grid: Path) -> dict | None:
-    path = grid / "grid.json"  # written when the whole grid has finished; before, the layouts finished so far
+    """The configuration in GRID/grid.json, written by the last `gamma grid` on this folder: its `layouts` are
+    those that command named (the index's own `layouts` are those the zoo was built from)."""
+    path = grid / "grid.json"
     return json.loads(path.read_text())["config"] if path.exists() else None
