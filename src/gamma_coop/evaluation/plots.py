@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gamma_coop.evaluation.stats import exploits_proxy, normalised, normalised_summary, results_table
+from gamma_coop.evaluation.stats import judged_with, normalised, normalised_summary, results_table
 from gamma_coop.partners.rollout import mean_se
 
 
@@ -95,12 +95,12 @@ def normalised_bars(documents: dict | Sequence[dict], path: Path) -> Path:
 
 def layout_bars(documents: Sequence[dict], partner: str, path: Path) -> Path:
     """The paper's Figure 3: layouts on the x axis, one bar per method, its return with `partner` normalised by
-    the best method of the layout (± SE). Methods not judged with the human proxy (`exploits_proxy`) are left
+    the best method of the layout (± SE). Methods not judged with the human proxy (`judged_with`) are left
     out of its chart."""
     plt = _pyplot()
     documents = [results for results in documents if partner in results["partners"]]
     methods = list(dict.fromkeys(name for results in documents for name in results["methods"]
-                                 if not (partner == results.get("proxy") and exploits_proxy(results, name))))
+                                 if judged_with(results, name, partner)))
     values = {name: [normalised(results, partner).get(name, (np.nan, np.nan)) for results in documents]
               for name in methods}
     fig, ax = plt.subplots(figsize=(max(5.0, 0.22 * len(methods) * len(documents) + 2.5), 3.8), dpi=120)

@@ -20,7 +20,7 @@ import numpy as np
 
 from gamma_coop.evaluation import plots
 from gamma_coop.evaluation.coverage import TABLE_HEADERS, table_rows
-from gamma_coop.evaluation.stats import (ALPHA, across_layouts, comparisons, exploits_proxy, final_values,
+from gamma_coop.evaluation.stats import (ALPHA, across_layouts, comparisons, final_values, judged_with,
                                          normalised_summary, results_table)
 
 CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -141,7 +141,7 @@ def _glance_table(documents: list[dict], partner: str) -> Table:
     """Methods x layouts with `partner`: the grid's results in one table."""
     documents = [results for results in documents if partner in results["partners"]]
     judged = {results["layout"]: {row.method: row.scores[partner] for row in results_table(results)
-                                  if not (partner == results.get("proxy") and exploits_proxy(results, row.method))}
+                                  if judged_with(results, row.method, partner)}
               for results in documents}
     best = {layout: max((s.mean for s in scores.values() if not math.isnan(s.mean)), default=math.nan)
             for layout, scores in judged.items()}
@@ -255,13 +255,8 @@ def _results_table(results: dict) -> Table:
     headers = ["method", "family", "n seeds"]
     for partner in results["partners"]:
         headers += [f"vs {partner}", f"normalised ({partner})"]
-    proxy = results.get("proxy")
-
-    def exploits(method: str, partner: str) -> bool:
-        return partner == proxy and exploits_proxy(results, method)
-
     best = {partner: max((r.scores[partner].mean for r in rows
-                          if not math.isnan(r.scores[partner].mean) and not exploits(r.method, partner)),
+                          if not math.isnan(r.scores[partner].mean) and judged_with(results, r.method, partner)),
                          default=math.nan) for partner in results["partners"]}
     cells = []
     for row in rows:
@@ -270,7 +265,7 @@ def _results_table(results: dict) -> Table:
                  else ", ".join(f"{partner} {n}" for partner, n in counts.items()))
         line = [Cell(row.method), Cell(row.family), Cell(seeds)]
         for partner, s in row.scores.items():
-            marked = exploits(row.method, partner)
+            marked = not judged_with(results, row.method, partner)
             bold = s.mean == best[partner] and not marked
             line += [Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}" + (" (exploitable)" if marked else ""), bold),
                      Cell(f"{_num(s.normalised, '.2f')} ± {_num(s.normalised_se, '.2f')}", bold)]

@@ -103,6 +103,12 @@ def exploits_proxy(results: dict, method: str) -> bool:
     return bool(results["methods"][method].get("exploits_proxy"))
 
 
+def judged_with(results: dict, method: str, partner: str) -> bool:
+    """Whether `method` is judged with `partner`: not with the human proxy when trained against a model of the
+    same humans (the paper's protocol)."""
+    return not (partner == results.get("proxy") and exploits_proxy(results, method))
+
+
 def final_values(results: dict, method: str, partner: str) -> np.ndarray:
     """One value per seed: the method's final return with `partner` (empty when it was not evaluated)."""
     return np.asarray(results["methods"][method].get("final", {}).get(partner, []), np.float64)
@@ -125,7 +131,7 @@ def normalised(results: dict, partner: str) -> dict[str, tuple[float, float]]:
     when no method has a positive mean."""
     raw = {name: _mean_se(final_values(results, name, partner)) for name in results["methods"]}
     judged = [mean for name, (mean, _) in raw.items() if not np.isnan(mean)
-              and not (partner == results.get("proxy") and exploits_proxy(results, name))]
+              and judged_with(results, name, partner)]
     best = max(judged, default=float("nan"))
     scale = 1.0 / best if best > 0 else float("nan")
     return {name: (mean * scale, se * scale) for name, (mean, se) in raw.items()}
