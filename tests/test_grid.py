@@ -71,6 +71,8 @@ def test_grid_report_has_every_layout_and_the_across_layout_line(tmp_path):
         assert f"## Layout {layout}" in md
     assert "| FCP+GAMMA > FCP | heldout | **2 of 3** | cramped_room, multi_strategy_counter |" in md
     assert "| FCP+GAMMA > FCP | bc_test | **1 of 2** | cramped_room |" in md
+    assert ("Evaluation partners: bc_test = the human proxy (BC of the 2019 human test trials); "
+            "heldout = the held-out FCP seed." in md)  # what the tables' partner names stand for
     assert (tmp_path / "figures" / "layouts_bc_test.png").is_file()
     import numpy as np
     fcp = grid_document()["layouts"][0]["methods"]["FCP"]["final"]

@@ -121,7 +121,7 @@ def _grouped_bars(ax, groups: list[str], values: dict[str, list[tuple[float, flo
         ax.bar(x + (k - (len(values) - 1) / 2) * width, mean, width, yerr=se, capsize=2, label=name,
                color=(colours or {}).get(name))
     ax.set_xticks(x, groups, rotation=30, ha="right", fontsize=7)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # outside: bars reach the top
 
 
 def _bars_width(documents: Sequence[dict]) -> float:

@@ -101,7 +101,8 @@ def _grid_summary_blocks(grid: dict, out: Path) -> list[Block]:
         Heading(1, f"GAMMA Cooperator experiment on {len(documents)} layouts"),
         Paragraph(f"Preset {cfg['preset']}, {documents[0]['seeds'] if documents else '?'} seeds per method; layouts "
                   f"{', '.join(r['layout'] for r in documents)}; methods {', '.join(cfg['methods'])} (those "
-                  f"needing human data only where the 2019 trials exist)."),
+                  f"needing human data only where the 2019 trials exist). Evaluation partners: "
+                  f"{'; '.join(map(partner_description, partners))}."),
         Heading(2, "Across layouts")]
     blocks.append(Paragraph("Final return per method and layout, mean ± SE over seeds (the best of each layout in "
                             "bold), and its return normalised by the best method of each layout, averaged over the "
@@ -223,8 +224,19 @@ def _title(results: dict) -> str:
     return f"GAMMA Cooperator experiment: {results['layout']}"
 
 
+def partner_description(partner: str) -> str:
+    """What an evaluation partner's name (`pipeline` names them) stands for, in the report's words."""
+    if partner == "bc_test":
+        return "bc_test = the human proxy (BC of the 2019 human test trials)"
+    if partner == "heldout":
+        return "heldout = the held-out FCP seed"
+    if partner.startswith("heldout_"):
+        return f"{partner} = the held-out members of the {partner.removeprefix('heldout_')} population"
+    return partner
+
+
 def _title_blocks(results: dict) -> list[Block]:
-    partners = ", ".join(results["partners"])
+    partners = "; ".join(map(partner_description, results["partners"]))
     return [Heading(1, _title(results)),
             Paragraph(f"Layout {results['layout']}, preset {results['preset']}, {results['seeds']} seeds; "
                       f"evaluation partners: {partners}.")]
