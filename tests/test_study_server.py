@@ -155,6 +155,49 @@ def test_unknown_session_socket_is_refused(client):
             ws.receive_json()
 
 
+def test_a_socket_that_was_looking_up_its_session_while_another_flooded_is_refused(tmp_path):
+    """The one-socket place a flood frees is not taken by a connection that arrived before the flood was caught:
+    its session is cooling down by the time its lookup returns."""
+    from starlette.websockets import WebSocketDisconnect
+    runtime = make_runtime(study_data(tmp_path / "study.db", max_sockets_per_session=1, max_messages_per_s=5),
+                           tmp_path)
+    looking_up, go_on, slow = threading.Event(), threading.Event(), threading.Event()
+    lookup = runtime.participants.get
+
+    def slow_lookup(token):
+        if slow.is_set():
+            looking_up.set()
+            go_on.wait(30)
+        return lookup(token)
+
+    runtime.participants.get = slow_lookup
+    with TestClient(create_app(runtime)) as client:
+        token = _join(client)
+        late = {}
+
+        def connect_late():
+            try:
+                with client.websocket_connect(f"/ws/{token}") as ws:
+                    late["outcome"] = ("accepted", ws.receive_json())
+            except WebSocketDisconnect as closed:
+                late["outcome"] = ("refused", closed.code)
+
+        with client.websocket_connect(f"/ws/{token}") as flooder:
+            slow.set()
+            thread = threading.Thread(target=connect_late)
+            thread.start()
+            assert looking_up.wait(30)                     # the late socket is inside its lookup
+            with pytest.raises(WebSocketDisconnect) as closed:
+                for _ in range(10_000):                    # past the rate limit until the server closes it
+                    flooder.send_text('{"type": "action", "action": 1}')
+                while True:
+                    flooder.receive_json()
+            assert closed.value.code == 4429
+        go_on.set()
+        thread.join(30)
+    assert late["outcome"] == ("refused", 4429)
+
+
 def _human_pair_data(tmp_path, **study):
     data = study_data(tmp_path / "study.db", **study)
     data["agents"].append({"name": "human", "source": "human"})

@@ -46,6 +46,7 @@ log = logging.getLogger("gamma_coop.study")
 MAX_BODY_BYTES = 64 * 1024
 FLOOD_MESSAGES = 200    # messages refused in a row by the rate limit, after which a socket is closed
 FLOOD_COOLDOWN_S = 10.0  # ... and its session may not open another one for this long (no reconnect storm)
+COOLING_DOWN = "too many messages; wait before reconnecting"
 STATIC = resources.files("gamma_coop.study") / "static"
 
 
@@ -171,18 +172,25 @@ def create_app(runtime: Runtime) -> FastAPI:
     rates: dict[int, RateLimit] = {}
     flooded_until: dict[str, float] = {}  # token -> when a session closed for flooding may connect again
 
+    def cooling_down(token: str) -> bool:
+        return time.monotonic() < flooded_until.get(token, 0.0)
+
     @app.websocket("/ws/{token}")
     async def game_socket(ws: WebSocket, token: str):
-        if time.monotonic() < flooded_until.get(token, 0.0):  # refused before any other work
-            await ws.close(code=4429, reason="too many messages; wait before reconnecting")
+        if cooling_down(token):  # refused before any other work
+            await ws.close(code=4429, reason=COOLING_DOWN)
             return
         participant = await asyncio.to_thread(participants.get, token)
         if participant is None:
             await ws.close(code=4403, reason="unknown session")
             return
         study = runtime.config.study
-        if sockets[participant.id] >= study.max_sockets_per_session:
-            await ws.close(code=4429, reason="too many connections for this session")
+        # asked again, with no await until the count goes up: another socket of this session may have been closed
+        # for flooding during the lookup, freeing its place
+        refusal = (COOLING_DOWN if cooling_down(token) else "too many connections for this session"
+                   if sockets[participant.id] >= study.max_sockets_per_session else None)
+        if refusal:
+            await ws.close(code=4429, reason=refusal)
             return
         sockets[participant.id] += 1
         try:
