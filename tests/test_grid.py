@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from gamma_coop.cli import app
 from gamma_coop.evaluation import plots
 from gamma_coop.evaluation.report import write_grid_report
-from gamma_coop.evaluation.stats import across_layouts
+from gamma_coop.evaluation.stats import across_layouts, normalised_summary
 from gamma_coop.grid import GRID_METHODS, GridConfig, parse_layouts
 from gamma_coop.overcooked.layouts import PAPER_LAYOUTS
 from test_stats_report import make_results
@@ -49,7 +49,7 @@ def test_layout_bars_leave_out_methods_not_judged_on_the_proxy(tmp_path, monkeyp
     original = plots._grouped_bars
 
     def spy(ax, groups, values, colours=None):
-        drawn.update(groups=groups, values=values)
+        drawn.update(groups=groups, values=values, colours=colours)
         return original(ax, groups, values, colours)
 
     monkeypatch.setattr(plots, "_grouped_bars", spy)
@@ -58,7 +58,9 @@ def test_layout_bars_leave_out_methods_not_judged_on_the_proxy(tmp_path, monkeyp
     assert drawn["groups"] == ["cramped_room", "coordination_ring"]  # only layouts with the proxy
     assert list(drawn["values"]) == ["FCP", "FCP+GAMMA"]
     assert drawn["values"]["FCP+GAMMA"][0][0] == pytest.approx(1.0)  # the best of the layout
+    proxy_colours = drawn["colours"]
     plots.layout_bars(documents, "heldout", tmp_path / "heldout.png")
+    assert all(drawn["colours"][name] == proxy_colours[name] for name in ("FCP", "FCP+GAMMA", "PPO-BC"))
     assert drawn["groups"] == ["cramped_room", "coordination_ring", "multi_strategy_counter"]
     assert list(drawn["values"]) == ["FCP", "FCP+GAMMA", "PPO-BC"]
     assert all(math.isnan(x) for x in drawn["values"]["PPO-BC"][2])  # nan where a layout lacks the method
@@ -84,7 +86,14 @@ def test_grid_report_has_every_layout_and_the_across_layout_line(tmp_path):
     glance_proxy = md.split("### with bc_test")[1].split("![")[0]
     assert "| FCP+GAMMA | **85.6 ± 2.1** | 39.2 ± 1.1 |" in glance_proxy and "PPO-BC" not in glance_proxy
     glance_heldout = md.split("### with heldout")[1].split("![")[0]
-    assert "| PPO-BC | 58.2 ± 1.1 | 57.9 ± 1.9 | - | 0.73 ± 0.02 (2) |" in glance_heldout
+    assert "| PPO-BC | 58.2 ± 1.1 | 57.9 ± 1.9 | - | 0.73 ± 0.02 (2) | 0.73 ± 0.02 |" in glance_heldout
+    # PPO-BC did not run on multi_strategy_counter: beside each method's own mean, the mean over the two layouts
+    # where every method ran
+    assert ("| normalised, mean over layouts (n) | normalised, mean over the 2 layouts with every method |"
+            in glance_heldout)
+    fcp_common = normalised_summary(grid_document()["layouts"][:2], "heldout")["FCP"]
+    fcp_row = next(line for line in glance_heldout.splitlines() if line.startswith("| FCP |"))
+    assert fcp_row.endswith(f"(3) | {fcp_common[0]:.2f} ± {fcp_common[1]:.2f} |")
 
 
 def test_grid_report_sums_the_stage_times_per_kind(tmp_path):

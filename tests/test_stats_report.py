@@ -94,7 +94,8 @@ def test_welch_degenerate_cases_without_warnings():
         assert 0.0 < p < 1.0                                                # precision loss, kept inside
         assert all(math.isnan(v) for v in welch_greater([5.0], [1.0, 1.0]))  # one value: undefined, even
         assert all(math.isnan(v) for v in welch_greater([5.0, 5.0], [1.0]))  # beside a constant side
-        assert welch_greater([1.5, 1.5], [1.0, 1.0]) == (math.inf, 0.0)      # any difference, however small
+        assert welch_greater([1.5, 1.5], [1.0, 1.0]) == (math.inf, 0.0)      # any difference, however small,
+        assert welch_greater([0.1 + 0.2] * 3, [0.3] * 3) == (0.0, 1.0)       # but not a rounding error
 
 
 def test_across_layouts_reads_every_layout_past_one_without_the_partner_or_a_test():
@@ -130,9 +131,13 @@ def test_methods_trained_on_a_model_of_humans_are_not_judged_on_the_human_proxy(
     assert [(c.a, c.b) for c in comparisons(doc, "bc_test")] == on_proxy
     assert ("PPO-BC+GAMMA", "PPO-BC") in hypotheses(doc, "heldout")  # judged against the held-out agents
     assert ("GAMMA-HA-DFT", "PPO-BC") in hypotheses(doc, "heldout")
-    # the best with the proxy, which normalises its column and is bold, is one of those judged on it
+    # the best with the proxy, which normalises its column and is bold, is one of those judged on it; the others
+    # get no normalised score there (not in a table cell, a chart or a mean over layouts)
     norm = normalised(doc, "bc_test")
-    assert norm["GAMMA-HA-DFT"][0] == pytest.approx(1.0) and norm["PPO-BC+GAMMA"][0] > 1.0
+    assert norm["GAMMA-HA-DFT"][0] == pytest.approx(1.0)
+    assert all(math.isnan(x) for name in ("PPO-BC", "PPO-BC+GAMMA") for x in norm[name])
+    assert normalised(doc, "heldout")["PPO-BC+GAMMA"][0] > 0            # judged against the held-out agents
+    assert "PPO-BC" not in normalised_summary([doc], "bc_test")
     md = results_markdown(doc)
     assert md.count("(exploitable)") == 2 and "**95." not in md
 
@@ -177,6 +182,15 @@ def test_normalised_summary_across_layouts():
     mean, se, n = summary["FCP"]       # 0.5 and 0.5 (SE 10/80) -> mean 0.5, SE sqrt(0 + 0.125^2) / 2
     assert (mean, n) == (0.5, 2) and se == pytest.approx(0.125 / 2)
     assert summary["PPO-BC"] == (0.25, 0.0, 1)
+    one["layout"], two["layout"] = "a", "b"
+    assert normalised_summary([one, two], "bc_test", layouts=["a"]) == {"FCP": (0.5, 0.0, 1),
+                                                                        "FCP+GAMMA": (1.0, 0.0, 1)}
+
+
+def test_a_final_return_that_is_not_finite_is_an_error_not_a_dropped_test():
+    doc = with_finals({"FCP": [40.0, 42.0, 41.0], "FCP+GAMMA": [70.0, float("nan"), 72.0]})
+    with pytest.raises(ValueError, match="FCP\\+GAMMA's final returns with bc_test are not all finite"):
+        comparisons(doc, "bc_test")
 
 
 def test_results_table():

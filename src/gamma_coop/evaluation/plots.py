@@ -98,13 +98,15 @@ def layout_bars(documents: Sequence[dict], partner: str, path: Path) -> Path:
     the best method of the layout (± SE). Methods not judged with the human proxy (`judged_with`) are left
     out of its chart."""
     plt = _pyplot()
+    # colours from every method of the grid: a method keeps its colour in the charts that leave some out
+    colours = _colours(list(dict.fromkeys(name for results in documents for name in results["methods"])))
     documents = [results for results in documents if partner in results["partners"]]
     methods = list(dict.fromkeys(name for results in documents for name in results["methods"]
                                  if judged_with(results, name, partner)))
     values = {name: [normalised(results, partner).get(name, (np.nan, np.nan)) for results in documents]
               for name in methods}
     fig, ax = plt.subplots(figsize=(max(5.0, 0.22 * len(methods) * len(documents) + 2.5), 3.8), dpi=120)
-    _grouped_bars(ax, [results["layout"] for results in documents], values, _colours(methods))
+    _grouped_bars(ax, [results["layout"] for results in documents], values, colours)
     ax.axhline(1.0, color="grey", lw=0.8, ls="--")
     ax.set_title(f"normalised by the best method per layout, with {partner}", fontsize=9)
     ax.set_ylabel("normalised return (± SE)")

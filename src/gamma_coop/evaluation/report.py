@@ -146,8 +146,15 @@ def _glance_table(documents: list[dict], partner: str) -> Table:
               for results in documents}
     best = {layout: max((s.mean for s in scores.values() if not math.isnan(s.mean)), default=math.nan)
             for layout, scores in judged.items()}
-    summary = normalised_summary(documents, partner)
     methods = list(dict.fromkeys(name for scores in judged.values() for name in scores))
+    # a method missing from a layout skips that layout's score: means over different layouts are not comparable,
+    # so beside each method's own mean comes the mean over the layouts where every method ran
+    common = [layout for layout, scores in judged.items() if all(name in scores for name in methods)]
+    summaries = [normalised_summary(documents, partner)]
+    header = ["normalised, mean over layouts (n)"]
+    if len(common) < len(judged):
+        summaries.append(normalised_summary(documents, partner, common))
+        header.append(f"normalised, mean over the {len(common)} layouts with every method")
     rows = []
     for name in methods:
         line = [Cell(name)]
@@ -155,10 +162,11 @@ def _glance_table(documents: list[dict], partner: str) -> Table:
             s = scores.get(name)
             line.append(Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}", s.mean == best[layout]) if s
                         else Cell("-"))
-        mean, se, count = summary.get(name, (math.nan, math.nan, 0))
-        line.append(Cell(f"{_num(mean, '.2f')} ± {_num(se, '.2f')} ({count})"))
+        for k, summary in enumerate(summaries):
+            mean, se, count = summary.get(name, (math.nan, math.nan, 0))
+            line.append(Cell(f"{_num(mean, '.2f')} ± {_num(se, '.2f')}" + ("" if k else f" ({count})")))
         rows.append(line)
-    return Table(["method"] + list(judged) + ["normalised, mean over layouts (n)"], rows)
+    return Table(["method"] + list(judged) + header, rows)
 
 
 def _grid_vae_blocks(documents: list[dict]) -> list[Block]:

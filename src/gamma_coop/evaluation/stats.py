@@ -53,7 +53,7 @@ def welch_greater(a, b) -> tuple[float, float]:
     Degenerate cases, decided here rather than by scipy (which warns or returns nan):
     - fewer than 2 values on either side: the test is undefined, (nan, nan);
     - both sides constant (zero variance): the difference is certain, p = 0.0 if mean(a) > mean(b) else 1.0,
-      with t = +inf, -inf, or 0.0 when the means are equal.
+      with t = +inf, -inf, or 0.0 when the means are equal (to floating-point tolerance).
     No scipy warning leaks out (e.g. its precision-loss warning for nearly constant samples).
     """
     from scipy import stats
@@ -61,7 +61,7 @@ def welch_greater(a, b) -> tuple[float, float]:
     if len(a) < 2 or len(b) < 2:
         return float("nan"), float("nan")
     if np.ptp(a) == 0 and np.ptp(b) == 0:
-        difference = a[0] - b[0]
+        difference = 0.0 if np.isclose(a[0], b[0]) else a[0] - b[0]  # 0.1 + 0.2 vs 0.3 is no difference
         return float(np.sign(difference) * np.inf) if difference else 0.0, 0.0 if difference > 0 else 1.0
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore")
@@ -110,8 +110,13 @@ def judged_with(results: dict, method: str, partner: str) -> bool:
 
 
 def final_values(results: dict, method: str, partner: str) -> np.ndarray:
-    """One value per seed: the method's final return with `partner` (empty when it was not evaluated)."""
-    return np.asarray(results["methods"][method].get("final", {}).get(partner, []), np.float64)
+    """One value per seed: the method's final return with `partner` (empty when it was not evaluated). A value
+    that is not finite is an error: a test left out silently would change Holm's m and the across-layout counts."""
+    values = np.asarray(results["methods"][method].get("final", {}).get(partner, []), np.float64)
+    if not np.isfinite(values).all():
+        raise ValueError(f"{results.get('layout', '?')}: {method}'s final returns with {partner} are not all "
+                         f"finite ({values.tolist()}); evaluate it again")
+    return values
 
 
 def comparisons(results: dict, partner: str) -> list[Comparison]:
@@ -126,23 +131,25 @@ def comparisons(results: dict, partner: str) -> list[Comparison]:
 
 
 def normalised(results: dict, partner: str) -> dict[str, tuple[float, float]]:
-    """Each method's (mean, SE) over seeds divided by the best method's mean with `partner` (with the human
-    proxy, the best of those judged on it), as the paper normalises by the best method of each layout. All nan
-    when no method has a positive mean."""
-    raw = {name: _mean_se(final_values(results, name, partner)) for name in results["methods"]}
-    judged = [mean for name, (mean, _) in raw.items() if not np.isnan(mean)
-              and judged_with(results, name, partner)]
-    best = max(judged, default=float("nan"))
+    """Each method's (mean, SE) over seeds divided by the best method's mean with `partner`, as the paper
+    normalises by the best method of each layout. With the human proxy, only the methods judged on it: the others
+    get nan, and are not the best. All nan when no method has a positive mean."""
+    raw = {name: _mean_se(final_values(results, name, partner)) if judged_with(results, name, partner)
+           else (float("nan"), float("nan")) for name in results["methods"]}
+    best = max((mean for mean, _ in raw.values() if not np.isnan(mean)), default=float("nan"))
     scale = 1.0 / best if best > 0 else float("nan")
     return {name: (mean * scale, se * scale) for name, (mean, se) in raw.items()}
 
 
-def normalised_summary(documents: Sequence[dict], partner: str) -> dict[str, tuple[float, float, int]]:
+def normalised_summary(documents: Sequence[dict], partner: str,
+                       layouts: Sequence[str] | None = None) -> dict[str, tuple[float, float, int]]:
     """Across layouts: per method (mean of its normalised means, SE of that mean, number of layouts), the SE
     combining the per-layout SEs as independent estimates, sqrt(sum se^2) / L. A method is averaged over the
-    layouts where it has a value, in order of first appearance."""
+    layouts where it has a value (of `layouts`, when given), in order of first appearance."""
     per_method: dict[str, list[tuple[float, float]]] = {}
     for results in documents:
+        if layouts is not None and results["layout"] not in layouts:
+            continue
         for name, (mean, se) in normalised(results, partner).items():
             if not np.isnan(mean):
                 per_method.setdefault(name, []).append((mean, se))
