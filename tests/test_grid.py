@@ -67,8 +67,12 @@ def test_layout_bars_leave_out_methods_not_judged_on_the_proxy(tmp_path, monkeyp
 
 
 def test_grid_report_has_every_layout_and_the_across_layout_line(tmp_path):
-    report = write_grid_report(grid_document(), tmp_path)
+    grid = grid_document()
+    grid["layouts"][0]["out"] = str(tmp_path.parent / "cramped_room")
+    report = write_grid_report(grid, tmp_path)
     md = (tmp_path / "report.md").read_text()
+    assert "full report with figures: [../cramped_room/report/report.md](../cramped_room/report/report.md)" in md
+    assert '<a href="../cramped_room/report/report.html">' in report.read_text()  # each layout's own report
     for layout in ("cramped_room", "coordination_ring", "multi_strategy_counter"):
         assert f"## Layout {layout}" in md
     assert "| FCP+GAMMA > FCP | heldout | **2 of 3** | cramped_room, multi_strategy_counter |" in md

@@ -39,6 +39,7 @@ class Heading:
 class Paragraph:
     text: str
     note: bool = False       # something missing from the report
+    link: str | None = None  # a relative path, shown as a link after the text
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,10 +82,11 @@ def write_grid_report(grid: dict, out: Path) -> Path:
     documents = grid["layouts"]
     blocks = _grid_summary_blocks(grid, out) + _grid_vae_blocks(documents)
     for results in documents:
+        partners = f"Evaluation partners: {', '.join(results['partners'])}"
         blocks += [Heading(2, f"Layout {results['layout']}"),
-                   Paragraph(f"Evaluation partners: {', '.join(results['partners'])}; full report with figures: "
-                             f"{Path(os.path.relpath(Path(results['out']), out)).as_posix()}/report/report.md")
-                   if results.get("out") else Paragraph(f"Evaluation partners: {', '.join(results['partners'])}.")]
+                   Paragraph(f"{partners}; full report with figures:",
+                             link=f"{Path(os.path.relpath(Path(results['out']), out)).as_posix()}/report/report.md")
+                   if results.get("out") else Paragraph(f"{partners}.")]
         blocks += _table_blocks(results, level=3)
     blocks += _grid_timing_blocks(grid)
     (out / "report.md").write_text(_markdown(blocks, out), encoding="utf-8")
@@ -406,7 +408,10 @@ def _html_block(block: Block) -> str:
     if isinstance(block, Heading):
         return f"<h{block.level}>{e(block.text)}</h{block.level}>"
     if isinstance(block, Paragraph):
-        return f'<p class="note">{e(block.text)}</p>' if block.note else f"<p>{e(block.text)}</p>"
+        # every report.md has its report.html beside it: the HTML links to the HTML
+        href = block.link.removesuffix(".md") + ".html" if block.link and block.link.endswith(".md") else block.link
+        text = e(block.text) + (f' <a href="{e(href)}">{e(href)}</a>' if block.link else "")
+        return f'<p class="note">{text}</p>' if block.note else f"<p>{text}</p>"
     if isinstance(block, Table):
         head = "".join(f"<th>{e(h)}</th>" for h in block.headers)
         rows = "\n".join("<tr>" + "".join(f"<td><b>{e(c.text)}</b></td>" if c.bold else f"<td>{e(c.text)}</td>"
@@ -426,7 +431,8 @@ def _markdown_block(block: Block, out: Path) -> str:
     if isinstance(block, Heading):
         return f"{'#' * block.level} {block.text}"
     if isinstance(block, Paragraph):
-        return f"*{block.text}*" if block.note else block.text
+        text = f"*{block.text}*" if block.note else block.text
+        return text + (f" [{block.link}]({block.link})" if block.link else "")
     if isinstance(block, Table):
         lines = ["| " + " | ".join(_md_text(h) for h in block.headers) + " |", "|---" * len(block.headers) + "|"]
         lines += ["| " + " | ".join(f"**{_md_text(c.text)}**" if c.bold and c.text else _md_text(c.text)
