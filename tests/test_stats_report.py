@@ -140,6 +140,7 @@ def test_methods_trained_on_a_model_of_humans_are_not_judged_on_the_human_proxy(
     assert "PPO-BC" not in normalised_summary([doc], "bc_test")
     md = results_markdown(doc)
     assert md.count("(exploitable)") == 2 and "**95." not in md
+    assert "| PPO-BC+GAMMA | gamma | 3 | 95.4 ± 2.4 (exploitable) | n/a |" in md   # no normalised score
 
 
 def test_comparisons_are_holm_corrected_per_partner():

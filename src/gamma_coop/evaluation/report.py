@@ -162,11 +162,11 @@ def _glance_table(documents: list[dict], partner: str) -> Table:
         line = [Cell(name)]
         for layout, scores in judged.items():
             s = scores.get(name)
-            line.append(Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}", s.mean == best[layout]) if s
+            line.append(Cell(_mean_se_text(s.mean, s.se, ".1f"), s.mean == best[layout]) if s
                         else Cell("-"))
         for k, summary in enumerate(summaries):
             mean, se, count = summary.get(name, (math.nan, math.nan, 0))
-            line.append(Cell(f"{_num(mean, '.2f')} ± {_num(se, '.2f')}" + ("" if k else f" ({count})")))
+            line.append(Cell(_mean_se_text(mean, se, ".2f") + ("" if k else f" ({count})")))
         rows.append(line)
     return Table(["method"] + list(judged) + header, rows)
 
@@ -289,8 +289,8 @@ def _results_table(results: dict) -> Table:
         for partner, s in row.scores.items():
             marked = not judged_with(results, row.method, partner)
             bold = s.mean == best[partner] and not marked
-            line += [Cell(f"{_num(s.mean, '.1f')} ± {_num(s.se, '.1f')}" + (" (exploitable)" if marked else ""), bold),
-                     Cell(f"{_num(s.normalised, '.2f')} ± {_num(s.normalised_se, '.2f')}", bold)]
+            line += [Cell(_mean_se_text(s.mean, s.se, ".1f") + (" (exploitable)" if marked else ""), bold),
+                     Cell(_mean_se_text(s.normalised, s.normalised_se, ".2f"), bold)]
         cells.append(line)
     return Table(headers, cells)
 
@@ -395,6 +395,10 @@ def _timing_blocks(results: dict) -> list[Block]:
 
 def _num(x: float, spec: str) -> str:
     return "n/a" if math.isnan(x) else format(x, spec)
+
+
+def _mean_se_text(mean: float, se: float, spec: str) -> str:
+    return "n/a" if math.isnan(mean) else f"{format(mean, spec)} ± {_num(se, spec)}"
 
 
 def _html(title: str, blocks: list[Block]) -> str:
