@@ -15,6 +15,7 @@ A stage whose configuration changed is refused rather than silently overwritten.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import shutil
 import time
@@ -101,7 +102,9 @@ class RunConfig:
     layout: str = "cramped_room"
     preset: str = "quick"
     methods: tuple[str, ...] = DEFAULT_METHODS
-    seed: int = 0
+    seed: int = 0                        # the base seed: every population, dataset, VAE and Cooperator draws from it
+    proxy_seed: int = 0                  # the BC fits of the human data (bc_train, the proxy bc_test): fixed across
+                                         # base seeds, as the human data is
     bc_epochs: int = 100                 # at most (early stopping)
     cooperator_steps: Optional[int] = None  # None: the preset's
     warmup_steps: Optional[int] = None   # PPO-BC's self-play warm-up (None: a fifth of the Cooperator's steps)
@@ -137,6 +140,16 @@ class RunConfig:
 
 class PipelineError(Exception):
     """A stage cannot run as asked (changed configuration, unfinished stage without --resume, missing data)."""
+
+
+def stage_seed(seed: int, stream: str) -> int:
+    """The seed of one random stream of a run: a 31-bit hash of (seed, stream name). Every population, dataset,
+    VAE, fine-tuning, BC fit and novelty measure draws from its own stream (named after its stage), so that e.g.
+    MEP member i does not start from FCP seed i's parameters. Two streams are shared on purpose: "cooperator"
+    (seed i of every method starts from the same parameters and env noise) and "evaluation" (every method meets
+    each partner in the same episodes), common random numbers that make the methods' differences paired."""
+    digest = hashlib.sha256(f"{int(seed)}/{stream}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
 
 
 class Stages:
@@ -318,7 +331,8 @@ def _submit(cfg: RunConfig, stages: Stages) -> _Plan:
 def _collect(plan: _Plan) -> dict:
     """The results document of a run whose stages have finished (all but the figures)."""
     cfg, methods = plan.cfg, plan.methods
-    results = {"layout": cfg.layout, "preset": cfg.preset, "seeds": cfg.seeds, "partners": list(plan.evaluators),
+    results = {"layout": cfg.layout, "preset": cfg.preset, "base_seed": cfg.seed, "seeds": cfg.seeds,
+               "partners": list(plan.evaluators),
                "partner_sources": {name: {"path": str(path), "members": which}
                                    for name, (path, which) in plan.evaluators.items()},
                "proxy": "bc_test" if plan.has_human else None, "methods": {}, "config": dataclasses.asdict(cfg),
@@ -374,12 +388,14 @@ def _population_stage(stages: Stages, cfg: RunConfig, out: Path, method: str) ->
     from gamma_coop.populations.selfplay import PopulationJob, train_population
     if method == "comedi":
         ppo = cfg.sized(comedi_config(cfg.preset, cfg.layout, cfg.population_steps))
-        job = ComediJob(cfg.layout, ppo, cfg.seed, cfg.comedi_conventions, cfg.comedi_heldout)
+        job = ComediJob(cfg.layout, ppo, stage_seed(cfg.seed, "population-comedi"), cfg.comedi_conventions,
+                        cfg.comedi_heldout)
         build = lambda path, resume, console: train_comedi(job, path, resume=resume, console=console)
     else:
         runs, heldout = (cfg.fcp_seeds, cfg.heldout) if method == "fcp" else (cfg.mep_members, cfg.mep_heldout)
         ppo = cfg.sized(selfplay_config(cfg.preset, cfg.layout, cfg.population_steps))
-        job = PopulationJob(method, cfg.layout, ppo, cfg.seed, runs, heldout, ("init", "mid", "final"),
+        job = PopulationJob(method, cfg.layout, ppo, stage_seed(cfg.seed, f"population-{method}"), runs, heldout,
+                            ("init", "mid", "final"),
                             entropy_alpha=MEP_ENTROPY_ALPHA if method == "mep" else 0.0)
         build = lambda path, resume, console: train_population(job, path, resume=resume, console=console)
     return stages.run(f"population-{method}", out / "populations" / method, job.to_dict(), build)
@@ -390,10 +406,12 @@ def _bc_stages(stages: Stages, cfg: RunConfig, out: Path, splits: tuple[str, ...
     from gamma_coop.partners.bc import fit_bc
     dirs = {}
     for split in splits:
-        def build(path, resume, console, split=split):
-            fit_bc(human.human_trajectories(split, cfg.layout), f"human:{split}", path, seed=cfg.seed,
+        seed = stage_seed(cfg.proxy_seed, f"bc-{split}")
+
+        def build(path, resume, console, split=split, seed=seed):
+            fit_bc(human.human_trajectories(split, cfg.layout), f"human:{split}", path, seed=seed,
                    max_epochs=cfg.bc_epochs, console=console)
-        config = {"layout": cfg.layout, "split": split, "seed": cfg.seed, "epochs": cfg.bc_epochs}
+        config = {"layout": cfg.layout, "split": split, "seed": seed, "epochs": cfg.bc_epochs}
         dirs[split] = stages.run(f"bc-{split}", out / "bc" / f"bc_{split}", config, build, resumable=False)
     return dirs
 
@@ -401,13 +419,14 @@ def _bc_stages(stages: Stages, cfg: RunConfig, out: Path, splits: tuple[str, ...
 def _dataset_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, pop_dir: Path) -> Path:
     from gamma_coop.partners.population import load_population
     from gamma_coop.populations.dataset import write_population_dataset
+    seed = stage_seed(cfg.seed, f"dataset-{source}")
 
     def build(path, resume, console):
         path.mkdir(parents=True)
         write_population_dataset(load_population(pop_dir), path / "trajectories.npz", cfg.dataset_episodes,
-                                 cfg.dataset_episodes // 4, cfg.seed, console=console)
+                                 cfg.dataset_episodes // 4, seed, console=console)
 
-    config = {"population": stages.fp(f"population-{source}"), "episodes": cfg.dataset_episodes, "seed": cfg.seed}
+    config = {"population": stages.fp(f"population-{source}"), "episodes": cfg.dataset_episodes, "seed": seed}
     return stages.run(f"dataset-{source}", out / "data" / source, config, build, resumable=False,
                       deps=(f"population-{source}",)) / "trajectories.npz"
 
@@ -416,8 +435,8 @@ def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Opt
     from gamma_coop.data import human, load_trajectories
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.vae import train_vae
-    vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs, seed=cfg.seed,
-                         kl_target=kl_target(cfg.layout, source))
+    vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs,
+                         seed=stage_seed(cfg.seed, f"vae-{source}"), kl_target=kl_target(cfg.layout, source))
 
     def build(path, resume, console):
         if data is None:
@@ -437,12 +456,13 @@ def _finetune_stage(stages: Stages, cfg: RunConfig, out: Path, mode: str, base: 
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.adapt import finetune
     from gamma_coop.generative.vae import load_vae
+    seed = stage_seed(cfg.seed, f"vae-{base}-{mode}")
 
     def build(path, resume, console):
         finetune(load_vae(base_dir), to_sequences(human.human_trajectories("train", cfg.layout)), mode, path,
-                 source="human:train", epochs=cfg.finetune_epochs, seed=cfg.seed, resume=resume, console=console)
+                 source="human:train", epochs=cfg.finetune_epochs, seed=seed, resume=resume, console=console)
 
-    config = {"base": stages.fp(f"vae-{base}"), "mode": mode, "epochs": cfg.finetune_epochs, "seed": cfg.seed}
+    config = {"base": stages.fp(f"vae-{base}"), "mode": mode, "epochs": cfg.finetune_epochs, "seed": seed}
     return stages.run(f"vae-{base}-{mode}", out / "vae" / f"{base}-{mode}", config, build, deps=(f"vae-{base}",))
 
 
@@ -453,16 +473,17 @@ def _coverage_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, vae_
     from gamma_coop.generative.vae import load_vae
     from gamma_coop.partners.population import load_population
     path = out / "coverage" / f"{source}.json"
+    seed = stage_seed(cfg.seed, f"coverage-{source}")
 
     def build(path, resume, console):
         humans = human.human_trajectories("test", cfg.layout) if has_human else None
         result = measure_coverage(load_vae(vae_dir), load_population(pop_dir), humans,
-                                  episodes=cfg.coverage_episodes, seed=cfg.seed)
+                                  episodes=cfg.coverage_episodes, seed=seed)
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_bytes(path, json.dumps(result).encode())
 
     config = {"vae": stages.fp(f"vae-{source}"), "population": stages.fp(f"population-{source}"),
-              "humans": "human:test" if has_human else None, "episodes": cfg.coverage_episodes, "seed": cfg.seed}
+              "humans": "human:test" if has_human else None, "episodes": cfg.coverage_episodes, "seed": seed}
     return stages.run(f"coverage-{source}", path, config, build, resumable=False,
                       deps=(f"vae-{source}", f"population-{source}"))
 
@@ -470,9 +491,7 @@ def _coverage_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, vae_
 def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec: Method, pop_dirs: dict,
                       bc_dirs: dict, vae_dirs: dict, vae_stages: dict, base: str) -> Path:
     from gamma_coop.cooperator.train import CooperatorJob, train_cooperator
-    ppo = cfg.sized(cooperator_config(cfg.preset, cfg.layout))
-    if cfg.cooperator_steps is not None:
-        ppo = dataclasses.replace(ppo, total_steps=cfg.cooperator_steps)
+    ppo = cfg.sized(cooperator_config(cfg.preset, cfg.layout, cfg.cooperator_steps))
     kind, which = spec.source
     upstream = {"population": f"population-{which}", "bc": "bc-train", "vae": vae_stages.get(which)}[kind]
     if kind == "population":
@@ -481,7 +500,7 @@ def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec
         source = PartnerSource("population", str(bc_dirs["train"]))
     else:
         source = PartnerSource("vae", str(vae_dirs[which]), "human" if which.startswith("ha-") else "prior")
-    job = CooperatorJob(name, cfg.layout, source, ppo, seeds=cfg.seeds, seed=cfg.seed,
+    job = CooperatorJob(name, cfg.layout, source, ppo, seeds=cfg.seeds, seed=stage_seed(cfg.seed, "cooperator"),
                         warmup_steps=(cfg.warmup_steps if cfg.warmup_steps is not None else ppo.total_steps // 5)
                         if kind == "bc" else 0,
                         prioritised=cfg.mep_prioritised and which == "mep",
@@ -496,15 +515,16 @@ def _evaluation_stage(stages: Stages, cfg: RunConfig, name: str, coop: Path, eva
     from gamma_coop.evaluation.cooperators import EVALUATION, evaluate_cooperator
     from gamma_coop.partners.population import load_population
     path = coop / EVALUATION
+    seed = stage_seed(cfg.seed, "evaluation")
 
     def build(path, resume, console):
         partners = {k: load_population(d).partner(which) for k, (d, which) in evaluators.items()}
         result = evaluate_cooperator(coop, partners, episodes=cfg.eval_episodes, curve_episodes=cfg.curve_episodes,
-                                     seed=cfg.seed, console=console)
+                                     seed=seed, console=console)
         atomic_write_bytes(path, json.dumps(result).encode())
 
     config = {"cooperator": stages.fp(f"cooperator-{_slug(name)}"), "episodes": cfg.eval_episodes,
-              "curve_episodes": cfg.curve_episodes, "seed": cfg.seed,
+              "curve_episodes": cfg.curve_episodes, "seed": seed,
               "evaluators": {k: [str(d), w] for k, (d, w) in evaluators.items()}}
     readers = {"heldout": "population-fcp", "bc_test": "bc-test"}
     deps = (f"cooperator-{_slug(name)}",) + tuple(readers.get(k, f"population-{k.removeprefix('heldout_')}")
@@ -527,6 +547,7 @@ def _figures_stage(plan: _Plan, results: dict) -> dict:
     best_seed = int(np.argmax(results["methods"][best]["final"][partner]))
     stages, cfg, vae_dirs, bc_dirs, fcp_dir = plan.stages, plan.cfg, plan.vae_dirs, plan.bc_dirs, plan.pop_dirs["fcp"]
     figures = stages.out / "figures"
+    seed = stage_seed(cfg.seed, "figures")
 
     def build(path, resume, console):
         path.mkdir(parents=True, exist_ok=True)
@@ -537,18 +558,18 @@ def _figures_stage(plan: _Plan, results: dict) -> dict:
             if bc_dirs:
                 groups = {f"human:{s}": human.human_trajectories(s, cfg.layout) for s in ("train", "test")}
                 groups["BC proxy (bc_test) self-play"] = selfplay_episodes(load_population(bc_dirs["test"]), "all",
-                                                                           40, cfg.seed)
+                                                                           40, seed)
             if results.get("human_adaptation_base") == "fcp" and "ha-dft" in vae_dirs:
                 # the human-biased partners: the fine-tuned decoder, z ~ N(z_bar, I)
                 partners.append((load_vae(vae_dirs["ha-dft"]), "human"))
             population = load_population(fcp_dir)
-            latent_picture(vae, selfplay_episodes(population, "train", 8, cfg.seed), groups, population, partners,
-                           path / "latent.png", seed=cfg.seed)
+            latent_picture(vae, selfplay_episodes(population, "train", 8, seed), groups, population, partners,
+                           path / "latent.png", seed=seed)
         coop = load_population(Path(results["methods"][best]["path"]))
         other_dir, which = (bc_dirs["test"], "all") if partner == "bc_test" else (fcp_dir, "heldout")
         env = Overcooked(coop.layout, coop.dynamics, horizon=coop.horizon)
         episode_gif(env, Agent(*population_partner(coop)), Agent(*load_population(other_dir).partner(which)),
-                    best_seed, 0, path / "best_cooperator.gif", jax.random.PRNGKey(cfg.seed))
+                    best_seed, 0, path / "best_cooperator.gif", jax.random.PRNGKey(seed))
 
     config = {"best": best, "seed": best_seed, "partner": partner,
               "inputs": sorted(r["fingerprint"] for r in stages.records.values())}

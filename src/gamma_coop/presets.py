@@ -43,38 +43,62 @@ def quick_net(layout: str = "cramped_room") -> NetConfig:
     return dataclasses.replace(QUICK_NET, obs="lossless") if layout in LOSSLESS_LAYOUTS else QUICK_NET
 
 
+# The official code's MAPPO settings (DESIGN.md, "The official GAMMA code"): one minibatch of the whole rollout,
+# a constant learning rate, Huber value loss on ValueNorm-normalised targets, gradients clipped at norm 10.
+OFFICIAL_PPO = dict(minibatches=1, anneal_lr=False, value_loss="huber", huber_delta=10.0, value_norm=True,
+                    max_grad_norm=10.0)
+
+# The share of a run's env steps over which the shaped reward is annealed to 0, so that a run given another budget
+# (--population-steps, --cooperator-steps, --steps) anneals over the same share of it.
+SHAPING_FRACTIONS = {"quick": dict(selfplay=2 / 3, cooperator=0.5), "paper": dict(selfplay=0.5, cooperator=1.0)}
+
+
+def with_budget(cfg: PPOConfig, total_steps: Optional[int], shaping_fraction: float) -> PPOConfig:
+    """cfg run for `total_steps` env steps (None: its own), the shaped reward annealed over `shaping_fraction` of
+    them."""
+    steps = int(total_steps if total_steps is not None else cfg.total_steps)
+    return dataclasses.replace(cfg, total_steps=steps, shaping_horizon=int(round(shaping_fraction * steps)))
+
+
 def selfplay_config(preset: str = "quick", layout: str = "cramped_room",
                     total_steps: Optional[int] = None) -> PPOConfig:
-    """Self-play PPO (self-play, FCP and MEP members); total_steps per run replaces the preset's."""
+    """Self-play PPO (self-play, FCP and MEP members); total_steps per run replaces the preset's, and the shaping
+    horizon scales with it. paper: the official settings with random start cells, as its self-play agents."""
     check_preset(preset)
     if preset == "quick":
         cfg = PPOConfig(num_envs=32, num_steps=128, total_steps=1_500_000, epochs=4, minibatches=4, lr=2e-3,
-                        shaping_horizon=1_000_000, updates_per_call=10, net=quick_net(layout))
+                        updates_per_call=10, net=quick_net(layout))
     else:
-        cfg = PPOConfig(num_envs=200, num_steps=400, total_steps=20_000_000, epochs=15, minibatches=4, lr=5e-4,
-                        shaping_horizon=10_000_000, updates_per_call=1, net=dataclasses.replace(PAPER_NET, gru=0))
-    return cfg if total_steps is None else dataclasses.replace(cfg, total_steps=int(total_steps))
+        cfg = PPOConfig(num_envs=200, num_steps=400, total_steps=20_000_000, epochs=15, lr=5e-4, random_start=True,
+                        updates_per_call=1, net=dataclasses.replace(PAPER_NET, gru=0), **OFFICIAL_PPO)
+    return with_budget(cfg, total_steps, SHAPING_FRACTIONS[preset]["selfplay"])
 
 
 def comedi_config(preset: str = "quick", layout: str = "cramped_room", total_steps: Optional[int] = None) -> PPOConfig:
     """CoMeDi's PPO, per convention: the self-play one with twice its budget unless total_steps is given."""
     cfg = selfplay_config(preset, layout)
-    return dataclasses.replace(cfg, total_steps=int(total_steps if total_steps is not None else 2 * cfg.total_steps))
+    return with_budget(cfg, total_steps if total_steps is not None else 2 * cfg.total_steps,
+                       SHAPING_FRACTIONS[preset]["selfplay"])
 
 
-def paper_cooperator_config() -> PPOConfig:
-    """The appendix's Cooperator PPO: recurrent, 200 envs x 400 steps, 15 epochs; shaping for 100M steps."""
-    return PPOConfig(num_envs=200, num_steps=400, total_steps=100_000_000, epochs=15, minibatches=4, lr=5e-4,
-                     shaping_horizon=100_000_000, chunk_len=20, updates_per_call=1, net=PAPER_NET)
+def paper_cooperator_config(total_steps: Optional[int] = None) -> PPOConfig:
+    """The appendix's Cooperator PPO: recurrent, 200 envs x 400 steps, 15 epochs, lr 5e-4; shaping over all of its
+    100M steps; the official MAPPO settings and fixed start cells."""
+    cfg = PPOConfig(num_envs=200, num_steps=400, total_steps=100_000_000, epochs=15, lr=5e-4, random_start=False,
+                    chunk_len=20, updates_per_call=1, net=PAPER_NET, **OFFICIAL_PPO)
+    return with_budget(cfg, total_steps, SHAPING_FRACTIONS["paper"]["cooperator"])
 
 
-def cooperator_config(preset: str = "quick", layout: str = "cramped_room") -> PPOConfig:
-    """Cooperator PPO. quick: the quick self-play network and batch, 1M env steps, shaping over the first half
-    (a fixed partner pool is an easier, less shifting target than self-play); paper: the appendix's."""
+def cooperator_config(preset: str = "quick", layout: str = "cramped_room",
+                      total_steps: Optional[int] = None) -> PPOConfig:
+    """Cooperator PPO for total_steps (None: the preset's), the shaping horizon scaled with it. quick: the quick
+    self-play network and batch, 1M env steps, shaping over the first half (a fixed partner pool is an easier,
+    less shifting target than self-play); paper: the appendix's."""
     check_preset(preset)
     if preset == "quick":
-        return dataclasses.replace(selfplay_config("quick", layout), total_steps=1_000_000, shaping_horizon=500_000)
-    return paper_cooperator_config()
+        return with_budget(selfplay_config("quick", layout), total_steps if total_steps is not None else 1_000_000,
+                           SHAPING_FRACTIONS["quick"]["cooperator"])
+    return paper_cooperator_config(total_steps)
 
 
 def vae_config(preset: str = "quick", layout: str = "cramped_room", width: Optional[int] = None,

@@ -8,6 +8,7 @@ learning curve measures the training snapshots the same way with fewer episodes.
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 from typing import Optional
 
@@ -37,6 +38,12 @@ def seed_returns(env: Overcooked, coop: Agent, seeds: int, partner: Agent, ident
     return (r0.reshape(seeds, episodes) + r1.reshape(seeds, episodes)).mean(1) / 2
 
 
+def partner_key(key, name: str):
+    """A partner's own evaluation stream, from its name (not its place in the list): adding, removing or reordering
+    evaluation partners changes no other partner's episodes."""
+    return jax.random.fold_in(key, zlib.crc32(name.encode()) & 0x7FFFFFFF)
+
+
 def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: int = 50, curve_episodes: int = 8,
                         seed: int = 0, console: Optional[Console] = None) -> dict:
     """{"final": {name: [per seed]}, "curve": {"env_steps": [...], name: [[per seed] per point]}} for the
@@ -48,22 +55,24 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
     snapshots = sorted((Path(path) / "train" / "snapshots").glob("*.npz"))
     ppo = pop.manifest["config"]["ppo"]
     steps_per_call = ppo["num_envs"] * ppo["num_steps"] * ppo["updates_per_call"]
-    key = jax.random.PRNGKey(seed)
+    curve_key, final_key = jax.random.split(jax.random.PRNGKey(seed))
     curve = {"env_steps": [], **{name: [] for name in evaluators}}
     with track(f"evaluate {path.name}", len(snapshots) + 1, "checkpoints", console=console) as update:
         for i, snap in enumerate(snapshots):
             _, params = population_partner(pop, "all", params=load_snapshot(snap, pop.params)[0])
             curve["env_steps"].append(int(snap.stem) * steps_per_call)
-            for j, (name, (partner, pparams)) in enumerate(evaluators.items()):
+            for name, (partner, pparams) in evaluators.items():
                 r = seed_returns(env, Agent(coop_partner, params), seeds, Agent(partner, pparams),
-                                 partner.num_identities, curve_episodes, jax.random.fold_in(key, 1000 * i + j))
+                                 partner.num_identities, curve_episodes,
+                                 jax.random.fold_in(partner_key(curve_key, name), i))
                 curve[name].append(r.tolist())
             update(f"{curve['env_steps'][-1]:,} steps")
         final = {}
         rounds = -(-episodes // curve_episodes)  # batches of the curve's shape: no new compilation
-        for j, (name, (partner, pparams)) in enumerate(evaluators.items()):
+        for name, (partner, pparams) in evaluators.items():
             r = [seed_returns(env, Agent(coop_partner, final_params), seeds, Agent(partner, pparams),
-                              partner.num_identities, curve_episodes, jax.random.fold_in(key, 10**6 + 100 * j + k))
+                              partner.num_identities, curve_episodes,
+                              jax.random.fold_in(partner_key(final_key, name), k))
                  for k in range(rounds)]
             final[name] = np.mean(r, 0).tolist()
         update("final")
