@@ -1,5 +1,7 @@
 """Novelty measures: k-NN recall / precision, the importance-weighted likelihood, the population mixture."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -7,9 +9,11 @@ import pytest
 
 from factories import tiny_population
 from gamma_coop.data.sequences import Replayer
-from gamma_coop.evaluation.coverage import (ChunkSet, event_rates, gaussian_log_density, iw_log_marginal,
-                                            knn_radii, mean_nn_distance, mixture_log_likelihood, precision, recall,
-                                            standardise, vae_log_likelihood, verdict)
+from gamma_coop.evaluation.coverage import (ChunkSet, claim_text, event_rates, gaussian_log_density,
+                                            iw_log_marginal, knn_radii, mean_nn_distance, population_baselines,
+                                            population_log_likelihoods, precision, recall, standardise,
+                                            vae_log_likelihood, verdict)
+from gamma_coop.evaluation.report import write_report
 from gamma_coop.generative.vae import VAE, log_likelihoods
 from gamma_coop.nets.policy import PolicyNet
 from gamma_coop.nets.vae import VAEConfig, init_vae
@@ -17,6 +21,7 @@ from gamma_coop.overcooked import EVENTS, Overcooked
 from gamma_coop.partners.population import load_population
 from gamma_coop.partners.rollout import Agent
 from gamma_coop.populations.dataset import played_trajectories
+from test_stats_report import make_results
 
 TINY = VAEConfig(torso="mlp", obs="featurized", hidden=(16,), cond=8, gru=16, latent=3)
 
@@ -98,9 +103,14 @@ def test_chunks_are_full_and_events_are_the_modelled_players(played):
         np.testing.assert_array_equal(rates[i], expected)
 
 
-def test_mixture_likelihood_is_log_mean_of_member_chunk_likelihoods(played):
+@pytest.fixture(scope="module")
+def distinct(played):
+    """The population's members made distinct (untrained ones are all nearly uniform): each member's policy head
+    scaled by its own factor; and, by hand, sum_t log pi_m(a_t | s_t) of every chunk under every member, [3, 8]."""
     pop, chunks = played
     params = pop.select("all")
+    head = params["params"]["Dense_0"]
+    head["kernel"] = head["kernel"] * jnp.array([1.0, 30.0, 100.0])[:, None, None]
     obs, actions, mask = Replayer(chunks.seqs, pop.net.obs, 100)(chunks.windows)
     per_member = []
     for m in range(3):
@@ -108,10 +118,55 @@ def test_mixture_likelihood_is_log_mean_of_member_chunk_likelihoods(played):
         _, logits, _ = PolicyNet(pop.net).apply(p, jnp.zeros((800, 1)), obs.reshape(800, -1), jnp.zeros(800, bool))
         logp = np.asarray(jax.nn.log_softmax(logits)).reshape(8, 100, 6)
         per_member.append(np.take_along_axis(logp, np.asarray(actions)[..., None], -1)[..., 0].sum(1))
-    per_member = np.array(per_member, np.float64)
-    top = per_member.max(0)
-    expected = (top + np.log(np.exp(per_member - top).mean(0))).sum() / 800
-    assert mixture_log_likelihood(pop.net, params, chunks) == pytest.approx(expected, rel=1e-5)
+    return params, np.array(per_member, np.float64)
+
+
+def mixture_by_hand(per_member, members) -> float:
+    """Per-step log (1/|members|) sum_m prod_t pi_m(a_t | s_t) over the 8 chunks of 100 steps."""
+    kept = per_member[list(members)]
+    top = kept.max(0)
+    return (top + np.log(np.exp(kept - top).mean(0))).sum() / 800
+
+
+def test_mixture_likelihood_is_log_mean_of_member_chunk_likelihoods(played, distinct):
+    (pop, chunks), (params, per_member) = played, distinct
+    mixtures, single = population_log_likelihoods(pop.net, params, chunks,
+                                                  {"all": np.ones(3, bool), "b, c": np.array([False, True, True])})
+    assert mixtures["all"] == pytest.approx(mixture_by_hand(per_member, (0, 1, 2)), rel=1e-5)
+    assert mixtures["b, c"] == pytest.approx(mixture_by_hand(per_member, (1, 2)), rel=1e-5)
+    np.testing.assert_allclose(single, per_member.sum(1) / 800, rtol=1e-5)  # each member alone
+
+
+def with_checkpoints(pop, checkpoints):
+    return [dataclasses.replace(m, checkpoint=c) for m, c in zip(pop.members, checkpoints)]
+
+
+def test_the_mixture_without_init_leaves_the_init_members_out(played, distinct):
+    (pop, chunks), (params, per_member) = played, distinct
+    baselines, _ = population_baselines(pop.net, params, with_checkpoints(pop, ("final", "init", "mid")), chunks)
+    assert baselines["G_pop"] == pytest.approx(mixture_by_hand(per_member, (0, 1, 2)), rel=1e-5)  # b kept
+    assert baselines["pop_without_init"] == pytest.approx(mixture_by_hand(per_member, (0, 2)), rel=1e-5)
+    # dropping the init member b changes the full mixture, not the one without init, which it now equals
+    without_b = jax.tree.map(lambda x: x[np.array([0, 2])], params)
+    dropped, _ = population_baselines(pop.net, without_b, with_checkpoints(pop, ("final", "mid")), chunks)
+    assert dropped["G_pop"] != pytest.approx(baselines["G_pop"], rel=1e-5)
+    assert dropped["G_pop"] == pytest.approx(baselines["pop_without_init"], rel=1e-5)
+    # no init members (or only init members): no distinct mixture without init
+    assert dropped["pop_without_init"] is None
+    only_init, _ = population_baselines(pop.net, params, with_checkpoints(pop, ("init",) * 3), chunks)
+    assert only_init["pop_without_init"] is None and only_init["G_pop"] == pytest.approx(baselines["G_pop"])
+
+
+def test_the_best_member_is_the_one_whose_policy_explains_the_chunks_best(played, distinct):
+    (pop, chunks), (params, per_member) = played, distinct
+    per_step = per_member.sum(1) / 800
+    assert np.diff(np.sort(per_step)).min() > 1e-3  # distinct members, so picking another one shows
+    for shift in range(3):  # the best member in every position
+        order = np.roll(np.arange(3), shift)
+        shuffled = jax.tree.map(lambda x: x[order], params)
+        baselines, best = population_baselines(pop.net, shuffled, [pop.members[i] for i in order], chunks)
+        assert best == pop.members[int(np.argmax(per_step))].id
+        assert baselines["best_member"] == pytest.approx(per_step.max(), rel=1e-5)
 
 
 def test_vae_likelihood_is_exact_when_q_is_the_prior_and_the_decoder_ignores_z(played):
@@ -128,10 +183,65 @@ def test_vae_likelihood_is_exact_when_q_is_the_prior_and_the_decoder_ignores_z(p
     assert vae_log_likelihood(vae, chunks, jax.random.PRNGKey(1), samples=4) == pytest.approx(exact, rel=1e-5)
 
 
+def coverage_row(vae: float = -1.1, without_init: float | None = -1.2, best_member: float = -1.0) -> dict:
+    return {"events": {"G_vae": {"recall": 0.6, "precision": 0.85, "nn_distance": 1.5},
+                       "G_pop": {"recall": 0.5, "precision": 1.0, "nn_distance": 2.0}},
+            "latent": {g: {"recall": 0.7, "precision": 0.9, "nn_distance": 0.2} for g in ("G_vae", "G_pop")},
+            "log_likelihood": {"G_vae": vae, "G_pop": -1.3, "pop_without_init": without_init,
+                               "best_member": best_member},
+            "best_member": "seed3-final"}
+
+
 def test_the_verdict_needs_every_part():
-    row = {"events": {"G_vae": {"recall": 0.6, "precision": 0.85}, "G_pop": {"recall": 0.5, "precision": 1.0}},
-           "log_likelihood": {"G_vae": -1.1, "G_pop": -1.3}}
+    row = coverage_row()
     assert verdict(row, {"G_vae": 95.0, "G_pop": 100.0})["holds"]
     assert not verdict(row, {"G_vae": 80.0, "G_pop": 100.0})["holds"]         # not competent
     row["events"]["G_vae"]["precision"] = 0.7
     assert not verdict(row, {"G_vae": 95.0, "G_pop": 100.0})["precision"]    # noise would not count
+
+
+def test_the_stricter_baselines_have_verdicts_of_their_own_outside_the_claim():
+    returns = {"G_vae": 95.0, "G_pop": 100.0}
+    beats_all = verdict(coverage_row(vae=-0.9), returns)
+    assert beats_all["likelihood_vs_pop_without_init"] and beats_all["likelihood_vs_best_member"]
+    between = verdict(coverage_row(vae=-1.1, without_init=-1.2, best_member=-1.0), returns)
+    assert between["likelihood"] and between["likelihood_vs_pop_without_init"]
+    assert not between["likelihood_vs_best_member"] and between["holds"]  # the claim is G_pop's, as before
+    below = verdict(coverage_row(vae=-1.25, without_init=-1.2), returns)
+    assert below["likelihood"] and not below["likelihood_vs_pop_without_init"]
+    assert verdict(coverage_row(without_init=None), returns)["likelihood_vs_pop_without_init"] is None
+
+
+def coverage_result(init_members: int, without_init: float | None, vae: float = -1.1) -> dict:
+    row = coverage_row(vae=vae, without_init=without_init)
+    result = {"k": 5, "iw_samples": 32, "chunk": 100, "episodes": 20, "chunks": {"H_heldout": 40},
+              "return": {"G_vae": 95.0, "G_pop": 100.0}, "train_members": 6, "init_members": init_members,
+              "references": {"H_heldout": row}}
+    return {**result, "verdict": {"H_heldout": verdict(row, result["return"])}}
+
+
+def test_the_report_shows_the_stricter_baselines_beside_the_full_mixture(tmp_path):
+    doc = make_results()
+    curve = [{"epoch": e, "val_kl": 10.0 * e, "beta": 0.1} for e in (1, 2)]
+    vae = {"kl_target": 32.0, "served": {"epoch": 2, "kl": 20.0, "ll": -1.1}, "trajectories": 100, "epochs": 2,
+           "max_val_kl": 20.0, "wall_s": 5.0, "curve": curve}
+    doc["vaes"] = {"fcp": vae, "mep": vae, "old": vae}
+    old = coverage_result(0, None)  # measured before the stricter baselines existed
+    old["references"]["H_heldout"]["log_likelihood"] = {"G_vae": -1.1, "G_pop": -1.3}
+    old["verdict"]["H_heldout"] = {k: v for k, v in old["verdict"]["H_heldout"].items()
+                                   if not k.startswith("likelihood_vs")}
+    doc["coverage"] = {"fcp": coverage_result(2, -1.2), "mep": coverage_result(0, None, vae=-1.25), "old": old}
+    write_report(doc, tmp_path)
+    md = (tmp_path / "report.md").read_text(encoding="utf-8")
+    fcp, mep, old_md = (md.split(f"### VAE {name}")[1].split("###")[0] for name in ("fcp", "mep", "old"))
+    assert "| H_heldout (40) | G_pop | 0.500 | 1.000 | 2.00 | 0.700 | 0.900 | -1.300 | 100.0 |  |" in fcp
+    assert "| H_heldout (40) | mixture without init |  |  |  |  |  | -1.200 |  | **VAE higher: yes** |" in fcp
+    assert "| H_heldout (40) | best member seed3-final |  |  |  |  |  | -1.000 |  | VAE higher: no |" in fcp
+    # no init members: the mixture without init is the full one, said so, with no verdict of its own
+    assert ("| H_heldout (40) | mixture without init |  |  |  |  |  | same as full (no init members) |  |  |"
+            in mep)
+    assert "mixture without init" not in old_md and "| H_heldout (40) | G_pop |" in old_md
+    assert claim_text(doc["coverage"]["fcp"]["verdict"]["H_heldout"]) == (
+        "holds (log-lik above mixture without init: yes, best member: no)")
+    assert claim_text(doc["coverage"]["mep"]["verdict"]["H_heldout"]) == "holds (log-lik above best member: no)"
+    assert claim_text(old["verdict"]["H_heldout"]) == "holds"

@@ -196,7 +196,7 @@ def test_vae_trains_selects_resumes_and_serves_a_partner(env, dataset, tmp_path)
     np.testing.assert_array_equal(e1, e2)
     state = jax.vmap(partner.init, in_axes=(None, 0))(partner.select(params, 0), jax.random.split(jax.random.PRNGKey(0), 4))
     assert np.unique(np.asarray(state[0]), axis=0).shape[0] == 4 and not np.asarray(state[1]).any()
-    fixed = dict(params, std=jnp.zeros_like(params["std"]), mean=jnp.full_like(params["mean"], 0.5))
+    fixed = dict(params, scale=jnp.zeros_like(params["scale"]), mean=jnp.full_like(params["mean"], 0.5))
     z, _ = partner.init(partner.select(fixed, 0), jax.random.PRNGKey(1))
     np.testing.assert_allclose(np.asarray(z), 0.5)
 
@@ -210,14 +210,14 @@ def test_decoder_finetuning_keeps_the_encoder_and_adds_human_samplers(env, datas
     assert all(jax.tree.leaves(same["encoder"])) and not all(jax.tree.leaves(same["decoder"]))
     samplers = json.loads((tmp_path / "dft" / "manifest.json").read_text())["samplers"]
     assert set(samplers) == {"human", "human_diag"} and samplers["human"]["std"] == [1.0] * TINY.latent
-    mean, std = tuned.sampler("human")
+    mean, scale = tuned.sampler("human")
     assert mean.shape == (TINY.latent,)
     with pytest.raises(ValueError, match="no sampler"):
         base.sampler("human")
     # with a zero-width sampler every z is the mean, so K samples give the single-z likelihood
     held = seqs.subset(range(6, 12))
-    one = marginal_log_likelihood(tuned, held, (mean, np.zeros_like(std)), samples=1, key=jax.random.PRNGKey(0))
-    many = marginal_log_likelihood(tuned, held, (mean, np.zeros_like(std)), samples=4, key=jax.random.PRNGKey(1))
+    one = marginal_log_likelihood(tuned, held, (mean, np.zeros_like(scale)), samples=1, key=jax.random.PRNGKey(0))
+    many = marginal_log_likelihood(tuned, held, (mean, np.zeros_like(scale)), samples=4, key=jax.random.PRNGKey(1))
     assert one == pytest.approx(many, rel=1e-5) and one < 0
 
 

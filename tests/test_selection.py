@@ -47,7 +47,7 @@ def _equal(a, b) -> bool:
 @pytest.mark.parametrize("forced", [None, (0, 1)], ids=["its own choice", "earlier epochs"])
 def test_the_served_model_is_the_epoch_the_selection_chose(sequences, tmp_path, monkeypatch, forced):
     if forced is not None:  # a selection that picks neither the last epoch nor one epoch for every target
-        monkeypatch.setattr(vae_module, "select_epochs", lambda ll, kl, targets: list(forced))
+        monkeypatch.setattr(vae_module, "select_epochs", lambda ll, kl, targets, band: list(forced))
     seen = _params_by_epoch(monkeypatch)
     cfg = VAETrainConfig(net=VAEConfig(torso="mlp", obs="featurized", hidden=(8,), cond=4, gru=8, latent=2),
                          epochs=3, batch=8, chunk=50, kl_targets=(100, 1000), kl_target=1000)

@@ -28,6 +28,7 @@ from rich.console import Console
 
 from gamma_coop.artifacts import atomic_write_bytes, fingerprint
 from gamma_coop.execution import LocalExecutor, StageTask
+from gamma_coop.generative.vae import SCHEDULES
 from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, kl_target, run_sizes,
                                 selfplay_config, vae_config)
 from gamma_coop.rl.ppo import PPOConfig
@@ -96,6 +97,7 @@ class RunConfig:
     dataset_episodes: int                # among the training members (plus a quarter among the held-out ones)
     vae_epochs: Optional[int]            # None: the preset's
     vae_width: Optional[int]             # quick VAE's dense / GRU width (None: the preset's)
+    vae_schedule: str                    # band (ours) | official (beta linear, best likelihood under the target)
     finetune_epochs: int
     eval_episodes: int                   # per seat, per seed, per evaluation partner (final parameters)
     curve_points: int
@@ -111,6 +113,8 @@ class RunConfig:
     mep_prioritised: bool = False        # MEP's prioritised partner sampling (else uniform, as most reimplementations)
     curve_episodes: int = 8              # the same at each learning-curve point
     ha_base: Optional[str] = None        # the VAE GAMMA-HA fine-tunes: fcp | mep (None: mep when MEP runs, else fcp)
+    gamma_sampler: str = "prior"         # X+GAMMA's z: prior (N(0, I), the paper's) | aggregate (N(mean, cov) of the
+                                         # encoder means on the training chunks)
     coverage: bool = True                # measure the VAEs' novelty (gamma_coop.evaluation.coverage)
     coverage_episodes: int = 200         # per set of the novelty measures
     ppo_envs: Optional[int] = None       # parallel envs of every PPO run (None: the preset's; fewer: tests, smoke runs)
@@ -125,6 +129,10 @@ class RunConfig:
             raise ValueError(f"unknown methods {', '.join(unknown)}; choose from {', '.join(METHODS)}")
         if cfg.ha_base not in (None, "fcp", "mep"):
             raise ValueError(f"ha_base must be fcp or mep, not {cfg.ha_base!r}")
+        if cfg.vae_schedule not in SCHEDULES:
+            raise ValueError(f"vae_schedule must be one of {', '.join(SCHEDULES)}, not {cfg.vae_schedule!r}")
+        if cfg.gamma_sampler not in ("prior", "aggregate"):
+            raise ValueError(f"gamma_sampler must be prior or aggregate, not {cfg.gamma_sampler!r}")
         return cfg
 
     def sized(self, ppo: PPOConfig) -> PPOConfig:
@@ -368,7 +376,8 @@ def _vae_summary(path: Path) -> dict:
     manifest = load_vae(path).manifest
     with open(path / "metrics.csv", newline="") as f:
         history = list(csv.DictReader(f))
-    return {"kl_target": manifest["kl_target"], "served": manifest["served"],
+    return {"schedule": manifest.get("schedule", "band"), "kl_target": manifest["kl_target"],
+            "served": manifest["served"],
             "max_val_kl": max(float(h["val_kl"]) for h in history), "epochs": len(history),
             "trajectories": manifest["data"]["trajectories"], "wall_s": manifest["wall_s"],
             "curve": [{"epoch": int(h["epoch"]), "beta": float(h["beta"]), "val_kl": float(h["val_kl"]),
@@ -435,7 +444,7 @@ def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Opt
     from gamma_coop.data import human, load_trajectories
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.vae import train_vae
-    vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs,
+    vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs, schedule=cfg.vae_schedule,
                          seed=stage_seed(cfg.seed, f"vae-{source}"), kl_target=kl_target(cfg.layout, source))
 
     def build(path, resume, console):
@@ -499,7 +508,7 @@ def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec
     elif kind == "bc":
         source = PartnerSource("population", str(bc_dirs["train"]))
     else:
-        source = PartnerSource("vae", str(vae_dirs[which]), "human" if which.startswith("ha-") else "prior")
+        source = PartnerSource("vae", str(vae_dirs[which]), "human" if which.startswith("ha-") else cfg.gamma_sampler)
     job = CooperatorJob(name, cfg.layout, source, ppo, seeds=cfg.seeds, seed=stage_seed(cfg.seed, "cooperator"),
                         warmup_steps=(cfg.warmup_steps if cfg.warmup_steps is not None else ppo.total_steps // 5)
                         if kind == "bc" else 0,

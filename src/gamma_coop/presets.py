@@ -140,12 +140,13 @@ def kl_target(layout: str, population: str) -> float:
 
 
 # `gamma run`'s sizes beside the populations' (None: the network presets' own value). The quick VAE: 2,000
-# episodes among the training members (plus a quarter among the held-out ones), 24 epochs.
+# episodes among the training members (plus a quarter among the held-out ones), 24 epochs, our band schedule (its
+# few epochs leave a linear beta little room to bring KL down to the target); paper: the official schedule.
 RUN_SIZES = {
     "quick": dict(seeds=3, population_steps=1_000_000, dataset_episodes=2000, vae_epochs=24, vae_width=64,
-                  finetune_epochs=15, eval_episodes=48, curve_points=6),
+                  vae_schedule="band", finetune_epochs=15, eval_episodes=48, curve_points=6),
     "paper": dict(seeds=5, population_steps=None, dataset_episodes=100_000, vae_epochs=None, vae_width=None,
-                  finetune_epochs=30, eval_episodes=100, curve_points=20),
+                  vae_schedule="official", finetune_epochs=30, eval_episodes=100, curve_points=20),
 }
 
 

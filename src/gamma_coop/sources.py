@@ -5,7 +5,8 @@ the pipeline, Cooperator training and the study.
                              (z-conditioned ones too); WHICH is a member id, or train (the members not held
                              out) | heldout | all; without it, the caller's default
     zoo:LAYOUT/METHOD        an agent shipped with the package (`gamma zoo list`), as zoo:cramped_room/FCP+GAMMA
-    vae:DIR[:SAMPLER]        VAE partners, z drawn per episode from SAMPLER: prior (N(0, I)), human, human_diag
+    vae:DIR[:SAMPLER]        VAE partners, z drawn per episode from SAMPLER: prior (N(0, I)), aggregate (N(mean,
+                             cov) of the encoder means over training chunks), human, human_diag (fine-tuned)
     scripted:random | scripted:ACTION   uniformly random, or always one action (N S E W STAY INTERACT)
     human                    a person (a study's human-human round); never loaded as a Partner
 

@@ -53,7 +53,7 @@ def _partner(kind: str, preset: str, layout: str, net):
     vae_net = vae_config(preset, layout).net
     params = init_vae(vae_net, key, example_obs(layout, vae_net.obs))
     return vae_partner(vae_net, 1), {"decoder": params["decoder"], "mean": jnp.zeros((1, vae_net.latent)),
-                                     "std": jnp.ones((1, vae_net.latent))}
+                                     "scale": jnp.eye(vae_net.latent)[None]}
 
 
 def time_cooperator(preset: str, partner: str, layout: str = "cramped_room", num_envs: int | None = None,

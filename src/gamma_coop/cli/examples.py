@@ -14,6 +14,8 @@ EXAMPLES: dict[str, tuple[str, ...]] = {
             "gamma run --out runs/gamma --resume"),
     "grid": ("gamma grid --layouts all --seeds 5 --out runs/grid --resume",
              "gamma grid --layouts cramped_room,forced_coordination --backend ray --address auto --out /shared/grid"),
+    "replicate": ("gamma replicate --layout cramped_room --base-seeds 0-9 --out runs/replicated/stage1 --resume",
+                  "gamma replicate --base-seeds 0-5 --methods FCP,FCP+GAMMA --vae-schedule official --out runs/rep"),
     "play": ("gamma play --agent zoo:cramped_room/FCP+GAMMA",
              "gamma play --agent runs/gamma/cooperators/fcp-gamma --layout cramped_room"),
     "data verify-human": ("gamma data verify-human",),

@@ -187,21 +187,31 @@ def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, h
                   epochs: Optional[int] = typer.Option(None, min=1, help="training epochs",
                                                        show_default="the preset's"),
                   kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served (32)"),
-                  beta_schedule: str = typer.Option("kl", help="kl: beta steered to bring validation KL to the "
-                                                    "target; linear: 0.01 -> --beta-end over the epochs"),
+                  schedule: str = typer.Option("band", help="band (ours): beta by --beta-schedule, the served "
+                                               "model's validation KL in [0.7, 1) x the target; official: beta "
+                                               "0.01 -> --beta-end linearly, the best validation likelihood of "
+                                               "the epochs under the target"),
+                  beta_schedule: Optional[str] = typer.Option(None, help="band's beta: kl: steered to bring "
+                                                              "validation KL to the target; linear: 0.01 -> "
+                                                              "--beta-end over the epochs",
+                                                              show_default="kl; linear with --schedule official"),
                   beta_end: Optional[float] = typer.Option(None, min=0.0, help="the largest KL weight (default 1)"),
                   seed: int = SEED, resume: bool = RESUME):
-    """Train the GAMMA VAE (ELBO; beta from 0.01, steered towards the KL target; KL-target model selection) on
-    joint trajectories."""
+    """Train the GAMMA VAE (ELBO; beta from 0.01, steered towards the KL target or, --schedule official, linear;
+    KL-target model selection) on joint trajectories."""
     from gamma_coop.artifacts import CheckpointError
     from gamma_coop.data.sequences import to_sequences
-    from gamma_coop.generative.vae import train_vae
+    from gamma_coop.generative.vae import SCHEDULES, train_vae
     from gamma_coop.presets import vae_config
     check_preset(preset)
+    if schedule not in SCHEDULES:
+        fail(f"--schedule must be one of {', '.join(SCHEDULES)}, not {schedule!r}")
+    if schedule == "official" and beta_schedule not in (None, "linear"):
+        fail(f"--beta-schedule {beta_schedule} does not go with --schedule official, whose beta is linear")
     chosen, source = trajectories(data, layout, split)
     try:
         cfg = vae_config(preset, chosen[0].layout, epochs=epochs, kl_target=kl_target, beta_end=beta_end, seed=seed,
-                         beta_schedule=beta_schedule)
+                         beta_schedule=beta_schedule, schedule=schedule)
         vae = train_vae(to_sequences(chosen), cfg, out, source=source, resume=resume, console=err_console,
                         extra={"data_selection": {"spec": data, "layout": layout, "split": split}})
     except (CheckpointError, ValueError) as err:
@@ -211,7 +221,8 @@ def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, h
 
 @app.command("cooperator")
 def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR (its training members, or a BC "
-                                                      "model) or vae:DIR[:SAMPLER] (prior, human, human_diag)"),
+                                                      "model) or vae:DIR[:SAMPLER] (prior, aggregate, human, "
+                                                      "human_diag)"),
                          layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
                          seeds: int = typer.Option(1, min=1, help="independent Cooperators, trained together"),
                          steps: Optional[int] = STEPS,
@@ -234,8 +245,8 @@ def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR 
     check_preset(preset)
     game(layout)
     try:
-        ppo = cooperator_config(preset, layout)
-        ppo = dataclasses.replace(ppo, total_steps=steps or ppo.total_steps, num_envs=envs or ppo.num_envs)
+        ppo = cooperator_config(preset, layout, steps)
+        ppo = dataclasses.replace(ppo, num_envs=envs or ppo.num_envs)
         job = CooperatorJob(name, layout, PartnerSource.parse(partners), ppo, seeds=seeds, seed=seed,
                             warmup_steps=warmup_steps, prioritised=prioritised,
                             context_vae=str(zcond_vae) if zcond_vae else None)

@@ -56,7 +56,7 @@ def vae_eval(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
                                              "--split)"),
              bc: Optional[Path] = typer.Option(None, help="a BC model to compare per-step accuracy with"),
              samplers: str = typer.Option("", help="also the per-step log-likelihood of the data under z ~ these "
-                                          "samplers (comma-separated: prior, human, human_diag)"),
+                                          "samplers (comma-separated: prior, aggregate, human, human_diag)"),
              samples: int = typer.Option(32, min=1, help="z samples per chunk for the sampler likelihoods"),
              seed: int = SEED):
     """How well the VAE predicts held-out behaviour: ELBO terms, action accuracy (posterior, online, prior z),
@@ -97,7 +97,7 @@ def vae_eval(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
 def vae_play(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
              population_dir: Path = typer.Option(..., "--population",
                                                  help="population whose training members the VAE partners meet"),
-             sampler: str = typer.Option("prior", help="latent sampler: prior | human | human_diag"),
+             sampler: str = typer.Option("prior", help="latent sampler: prior | aggregate | human | human_diag"),
              episodes: int = typer.Option(8, min=2, help="episodes per member and seat (and per member pair)"),
              temperature: float = typer.Option(1.0, min=1e-3), seed: int = SEED):
     """Are VAE partners competent? Their returns with the population's members beside the members' own cross-play

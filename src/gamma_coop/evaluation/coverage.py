@@ -20,8 +20,14 @@ and the mean distance from each chunk of H to its nearest chunk of G.
 Likelihood of H's actions, per step, on the same chunks: under the VAE, log p(a_chunk) estimated by importance
 sampling with q(z | chunk) as the proposal (`IW_SAMPLES` samples); under the population, the mixture
 log (1/M) sum_m prod_t pi_m(a_t | s_t) over its M training members.
+Two stricter likelihood baselines stand beside that full mixture, because FCP keeps an "init" checkpoint per seed,
+an untrained, nearly uniform policy that pulls the mixture toward -ln 6 per step whatever H does: the mixture
+without the init members (`None` where the population has no init members, so the full mixture is that baseline,
+or only init members, so it has none), and the best single training member, the one whose policy gives H the
+highest likelihood (its id is reported).
 The claim holds on a layout where G_vae's recall and likelihood of H exceed G_pop's, at a precision of at least
-0.8 x G_pop's and a return with the members within 10% of the members' own.
+0.8 x G_pop's and a return with the members within 10% of the members' own. Whether G_vae's likelihood also
+exceeds each stricter baseline is reported beside the verdict, outside `holds`.
 These choices (k, K, chunk, descriptors, set sizes) were fixed before any comparison was looked at.
 """
 
@@ -42,6 +48,7 @@ from gamma_coop.generative.vae import VAE, sampled_log_likelihoods
 from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.nets.vae import VAEConfig, encode
 from gamma_coop.overcooked import EVENTS, Overcooked
+from gamma_coop.partners.population import Member
 from gamma_coop.partners.rollout import Agent
 from gamma_coop.populations.dataset import pair_schedule, played_trajectories
 
@@ -163,17 +170,39 @@ def _vae_iw(net: VAEConfig, params, obs, actions, mask, key, samples: int):
                            gaussian_log_density(z, mean, log_std))
 
 
-def mixture_log_likelihood(net: NetConfig, member_params, chunks: ChunkSet, batch: int = 64) -> float:
-    """Per-step log-likelihood of the chunks' actions under the members as a mixture (one member per chunk):
-    log (1/M) sum_m prod_t pi_m(a_t | s_t); member_params are stacked [M, ...]."""
+def population_log_likelihoods(net: NetConfig, member_params, chunks: ChunkSet, mixtures: dict[str, np.ndarray],
+                               batch: int = 64) -> tuple[dict[str, float], np.ndarray]:
+    """Per-step log-likelihoods of the chunks' actions under the stacked members [M, ...]: under each of `mixtures`
+    (name: a boolean mask over the members), a mixture with one member per chunk,
+    log (1/|mask|) sum_{m in mask} prod_t pi_m(a_t | s_t); and under each member alone, [M]. One pass over the
+    chunks serves them all."""
     replay = Replayer(chunks.seqs, net.obs, CHUNK)
-    total, steps = 0.0, 0
+    mixture_totals = dict.fromkeys(mixtures, 0.0)
+    member_totals = np.zeros(len(jax.tree.leaves(member_params)[0]))
+    steps = 0
     for i in range(0, len(chunks.windows), batch):
         obs, actions, mask = replay(chunks.windows[i:i + batch])
         per_member = _member_log_likelihoods(net, member_params, obs, actions, mask)  # [M, B]
-        total += float((jax.nn.logsumexp(per_member, 0) - jnp.log(per_member.shape[0])).sum())
+        for name, keep in mixtures.items():
+            kept = per_member[np.flatnonzero(keep)]
+            mixture_totals[name] += float((jax.nn.logsumexp(kept, 0) - jnp.log(kept.shape[0])).sum())
+        member_totals += np.asarray(per_member, np.float64).sum(1)
         steps += int(mask.sum())
-    return total / steps
+    return {name: total / steps for name, total in mixture_totals.items()}, member_totals / steps
+
+
+def population_baselines(net: NetConfig, member_params, members: list[Member], chunks: ChunkSet) -> tuple[dict, str]:
+    """The chunks' per-step log-likelihood under the population's baselines, keyed as in a result row's
+    log_likelihood: G_pop (the full mixture), pop_without_init (the mixture of the members whose checkpoint is not
+    "init"; None where no member is an init one, or every member is) and best_member; and the best member's id."""
+    is_init = np.array([m.checkpoint == "init" for m in members])
+    mixtures = {"G_pop": np.ones(len(members), bool)}
+    if 0 < is_init.sum() < len(members):
+        mixtures["pop_without_init"] = ~is_init
+    mixture, single = population_log_likelihoods(net, member_params, chunks, mixtures)
+    best = int(np.argmax(single))
+    return ({"G_pop": mixture["G_pop"], "pop_without_init": mixture.get("pop_without_init"),
+             "best_member": float(single[best])}, members[best].id)
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -239,19 +268,24 @@ def coverage_sets(vae: VAE, population, humans: list[Trajectory] | None = None, 
 
 def measure_coverage(vae: VAE, population, humans: list[Trajectory] | None = None, episodes: int = EPISODES,
                      seed: int = 0) -> dict:
-    """Every measure of the module docstring, per reference set, for G_vae and G_pop, and the verdict."""
+    """Every measure of the module docstring, per reference set, for G_vae and G_pop, and the verdict. A reference
+    row's log_likelihood holds G_vae, G_pop (the full mixture), pop_without_init and best_member (see
+    `population_baselines`); its best_member names that member."""
     sets = coverage_sets(vae, population, humans, episodes, seed)
     references = [name for name in sets if name.startswith("H_")]
     descriptors = {"events": standardise({n: event_rates(s) for n, s in sets.items()}),
                    "latent": {n: posterior_means(vae, s) for n, s in sets.items()}}
     members = population.select("train")
+    train = [population.members[i] for i in population.indices("train")]
     key = jax.random.PRNGKey(seed + 1)
     out = {"k": K_NEIGHBOURS, "iw_samples": IW_SAMPLES, "chunk": CHUNK, "episodes": episodes,
            "chunks": {n: len(s.windows) for n, s in sets.items()},
-           "return": {n: float(sets[n].returns.mean()) for n in ("G_vae", "G_pop")}, "references": {}}
+           "return": {n: float(sets[n].returns.mean()) for n in ("G_vae", "G_pop")},
+           "train_members": len(train), "init_members": sum(m.checkpoint == "init" for m in train),
+           "references": {}}
     for ref in references:
-        row = {"log_likelihood": {"G_vae": vae_log_likelihood(vae, sets[ref], key),
-                                  "G_pop": mixture_log_likelihood(population.net, members, sets[ref])}}
+        baselines, best = population_baselines(population.net, members, train, sets[ref])
+        row = {"log_likelihood": {"G_vae": vae_log_likelihood(vae, sets[ref], key), **baselines}, "best_member": best}
         for desc, x in descriptors.items():
             real = np.concatenate([x["R_train"], x[ref]])
             row[desc] = {g: {"recall": recall(x[ref], x[g]), "precision": precision(x[g], real),
@@ -261,14 +295,21 @@ def measure_coverage(vae: VAE, population, humans: list[Trajectory] | None = Non
     return out
 
 
+# the stricter likelihood baselines: (key in a row's log_likelihood, the verdict's key for G_vae's being higher, label)
+STRICTER = (("pop_without_init", "likelihood_vs_pop_without_init", "mixture without init"),
+            ("best_member", "likelihood_vs_best_member", "best member"))
+
+
 def verdict(row: dict, returns: dict) -> dict:
-    """Which parts of the claim hold for one reference set (on the event descriptor)."""
-    ev = row["events"]
+    """Which parts of the claim hold for one reference set (on the event descriptor); and, outside `holds`, whether
+    the VAE's likelihood of H beats each stricter baseline too (None where there is no mixture without init)."""
+    ev, ll = row["events"], row["log_likelihood"]
     parts = {"recall": ev["G_vae"]["recall"] > ev["G_pop"]["recall"],
-             "likelihood": row["log_likelihood"]["G_vae"] > row["log_likelihood"]["G_pop"],
+             "likelihood": ll["G_vae"] > ll["G_pop"],
              "precision": ev["G_vae"]["precision"] >= PRECISION_RATIO * ev["G_pop"]["precision"],
              "competence": returns["G_vae"] >= COMPETENCE_RATIO * returns["G_pop"]}
-    return {**parts, "holds": all(parts.values())}
+    stricter = {vs: None if ll[base] is None else ll["G_vae"] > ll[base] for base, vs, _ in STRICTER}
+    return {**parts, "holds": all(parts.values()), **stricter}
 
 
 TABLE_HEADERS = ("H (chunks)", "set", "recall", "precision", "NN distance", "recall (latent)", "precision (latent)",
@@ -276,17 +317,38 @@ TABLE_HEADERS = ("H (chunks)", "set", "recall", "precision", "NN distance", "rec
 
 
 def table_rows(result: dict) -> list[tuple[list[str], bool]]:
-    """`measure_coverage`'s result as table rows (cells under TABLE_HEADERS), each with whether it is a G_vae row
-    whose claim holds; the verdict (and what fails) stands in G_vae's row."""
+    """`measure_coverage`'s result as table rows (cells under TABLE_HEADERS), each with whether its last cell is a
+    success to show: the claim's verdict (and what fails) stands in G_vae's row; below G_pop's, each stricter
+    likelihood baseline has a row with its likelihood of H and whether G_vae's is higher."""
     rows = []
     for ref, row in result["references"].items():
         holds = result["verdict"][ref]
-        failed = ", ".join(k for k, ok in holds.items() if k != "holds" and not ok)
+        failed = ", ".join(k for k, ok in holds.items()
+                           if k not in ("holds", *(vs for _, vs, _ in STRICTER)) and not ok)
+        label = f"{ref} ({result['chunks'][ref]})"
+        ll = row["log_likelihood"]
         for g in ("G_vae", "G_pop"):
             ev, lat = row["events"][g], row["latent"][g]
             verdict = ("yes" if holds["holds"] else f"no: {failed}") if g == "G_vae" else ""
-            rows.append(([f"{ref} ({result['chunks'][ref]})", g, f"{ev['recall']:.3f}", f"{ev['precision']:.3f}",
-                          f"{ev['nn_distance']:.2f}", f"{lat['recall']:.3f}", f"{lat['precision']:.3f}",
-                          f"{row['log_likelihood'][g]:.3f}", f"{result['return'][g]:.1f}", verdict],
-                         g == "G_vae" and holds["holds"]))
+            rows.append(([label, g, f"{ev['recall']:.3f}", f"{ev['precision']:.3f}", f"{ev['nn_distance']:.2f}",
+                          f"{lat['recall']:.3f}", f"{lat['precision']:.3f}", f"{ll[g]:.3f}",
+                          f"{result['return'][g]:.1f}", verdict], g == "G_vae" and holds["holds"]))
+        if "best_member" not in ll:  # a result measured before the stricter baselines existed
+            continue
+        for base, vs, name in STRICTER:
+            if holds[vs] is None:
+                likelihood = "same as full (no init members)" if result["init_members"] == 0 else "none (only init)"
+            else:
+                likelihood = f"{ll[base]:.3f}"
+            name += f" {row['best_member']}" if base == "best_member" else ""
+            higher = "" if holds[vs] is None else f"VAE higher: {'yes' if holds[vs] else 'no'}"
+            rows.append(([label, name, "", "", "", "", "", likelihood, "", higher], bool(holds[vs])))
     return rows
+
+
+def claim_text(holds: dict) -> str:
+    """One reference set's verdict in a few words: the claim, then whether G_vae's likelihood of H is above each
+    stricter baseline's (left out where there is none, or the result predates them)."""
+    above = [f"{name}: {'yes' if holds[vs] else 'no'}" for _, vs, name in STRICTER if holds.get(vs) is not None]
+    claim = "holds" if holds["holds"] else "no"
+    return f"{claim} (log-lik above {', '.join(above)})" if above else claim

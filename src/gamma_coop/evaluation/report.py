@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from gamma_coop.evaluation import plots
-from gamma_coop.evaluation.coverage import TABLE_HEADERS, table_rows
+from gamma_coop.evaluation.coverage import TABLE_HEADERS, claim_text, table_rows
 from gamma_coop.evaluation.stats import (ALPHA, across_layouts, comparisons, final_values, judged_with,
                                          normalised_summary, results_table)
 
@@ -178,7 +178,7 @@ def _grid_vae_blocks(documents: list[dict]) -> list[Block]:
         for name, v in (results.get("vaes") or {}).items():
             target = v["kl_target"]
             ratio = v["served"]["kl"] / target if math.isfinite(target) else math.nan
-            claim = "; ".join(f"{ref}: {'holds' if holds['holds'] else 'no'}"
+            claim = "; ".join(f"{ref}: {claim_text(holds)}"
                               for ref, holds in coverage.get(name, {}).get("verdict", {}).items())
             rows.append([Cell(results["layout"]), Cell(name), Cell(f"{target:g}"), Cell(f"{v['served']['kl']:.1f}"),
                          Cell(_num(ratio, ".2f"), 0.7 <= ratio <= 1.0), Cell(claim or "not measured")])
@@ -186,7 +186,8 @@ def _grid_vae_blocks(documents: list[dict]) -> list[Block]:
         return []
     return [Heading(2, "Generative models"),
             Paragraph("Served validation KL against the KL target (bold within 0.7-1.0 x), and whether the novelty "
-                      "claim holds per reference set (each layout's report has the measures)."),
+                      "claim holds per reference set, and whether the VAE's likelihood of it is also above the "
+                      "stricter baselines (each layout's report has the measures)."),
             Table(["layout", "VAE", "KL target", "served KL", "KL / target", "novelty claim"], rows)]
 
 
@@ -337,7 +338,11 @@ def _vae_blocks(results: dict, out: Path) -> list[Block]:
                              f"(VAE: importance-weighted, K = {next(iter(coverage.values()))['iw_samples']}; "
                              f"population: the mixture of its training members). The claim holds where G_vae has "
                              f"higher recall and likelihood than G_pop, precision >= 0.8 x G_pop's and a return "
-                             f"within 10%.")]
+                             f"within 10%. Below G_pop, two stricter likelihood baselines, outside the claim: the "
+                             f"mixture without the init members (untrained, nearly uniform policies that pull the "
+                             f"full mixture toward -ln 6 per step), and the single training member that explains H "
+                             f"best (named; picked on H itself, so a generous baseline); 'VAE higher' says whether "
+                             f"G_vae's likelihood of H beats it.")]
         for source, c in coverage.items():
             rows = [[Cell(text, holds and k == len(cells) - 1) for k, text in enumerate(cells)]
                     for cells, holds in table_rows(c)]

@@ -2,7 +2,8 @@
 
 * DFT trains the decoder only (the encoder, hence q and its KL, stay those of the base model);
 * FFT trains both, beta annealed linearly up to a larger KL weight (the paper's remedy for FFT overfitting
-  small data; the official scripts: 0.01 -> 2), the model chosen by the base model's KL target.
+  small data; the official scripts: 0.01 -> 2), the model chosen by the base model's KL target (by the rule of
+  its `schedule`).
 z_bar = the mean of the encoder means over `chunks` random chunks of every human (trajectory, player); the
 samplers N(z_bar, I) ("human") and N(z_bar, diag(empirical variance)) ("human_diag") join the manifest.
 `marginal_log_likelihood` measures how well a sampler explains held-out humans:
@@ -24,8 +25,8 @@ from rich.console import Console
 
 from gamma_coop.artifacts import write_manifest
 from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, random_windows
-from gamma_coop.generative.vae import VAE, VAETrainConfig, load_vae, sampled_log_likelihoods, train_vae
-from gamma_coop.nets.vae import VAEConfig, encode
+from gamma_coop.generative.vae import (VAE, VAETrainConfig, load_vae, posterior_means, sample_latent,
+                                       sampled_log_likelihoods, train_vae)
 
 MODES = ("dft", "fft")
 
@@ -67,40 +68,28 @@ def human_latents(vae: VAE, seqs: Sequences, chunks: int, seed: int = 0, chunk: 
 
 
 def encode_windows(vae: VAE, replay: Replayer, windows: np.ndarray, batch: int = 256) -> np.ndarray:
-    """Posterior means of the windows, in batches of one shape (the last one padded with repeats), so a new
-    number of windows does not compile the encoder again."""
-    n = len(windows)
-    if n == 0:
-        return np.zeros((0, vae.net.latent), np.float32)
-    padded = np.concatenate([windows, np.repeat(windows[-1:], -n % batch, 0)])
-    out = [np.asarray(_posterior_mean(vae.net, vae.params["encoder"], replay(padded[i:i + batch])))
-           for i in range(0, len(padded), batch)]
-    return np.concatenate(out)[:n]
-
-
-@functools.partial(jax.jit, static_argnums=0)
-def _posterior_mean(net: VAEConfig, enc_params, batch):
-    obs, actions, mask = batch
-    return encode(net, enc_params, obs, actions, mask)[0]
+    """Posterior means [N, L] of the windows under `vae`'s encoder."""
+    return posterior_means(vae.net, vae.params["encoder"], replay, windows, batch)
 
 
 def marginal_log_likelihood(vae: VAE, seqs: Sequences, sampler: tuple, *, samples: int = 32, key, chunk: int = 100,
                             batch: int = 16) -> float:
-    """Per-step log-likelihood of every step of `seqs` (both players) under z ~ sampler, K samples per chunk."""
+    """Per-step log-likelihood of every step of `seqs` (both players) under z ~ sampler = (mean, scale), K samples
+    per chunk."""
     windows = covering_windows(seqs, chunk)
     replay = Replayer(seqs, vae.net.obs, chunk)
-    mean, std = (jnp.asarray(x) for x in sampler)
+    mean, scale = (jnp.asarray(x) for x in sampler)
     total, steps = 0.0, 0
     for i in range(0, len(windows), batch):
         obs, actions, mask = replay(windows[i:i + batch])
-        total += float(_marginal(vae.net, vae.params["decoder"], obs, actions, mask, mean, std,
+        total += float(_marginal(vae.net, vae.params["decoder"], obs, actions, mask, mean, scale,
                                  jax.random.fold_in(key, i), samples))
         steps += int(mask.sum())
     return total / steps
 
 
 @functools.partial(jax.jit, static_argnums=(0, 8))
-def _marginal(net, dec_params, obs, actions, mask, mean, std, key, samples):
-    z = mean + std * jax.random.normal(key, (samples, actions.shape[0], net.latent))
+def _marginal(net, dec_params, obs, actions, mask, mean, scale, key, samples):
+    z = sample_latent(mean, scale, jax.random.normal(key, (samples, actions.shape[0], net.latent)))
     per_chunk = sampled_log_likelihoods(net, dec_params, obs, actions, mask, z)
     return jnp.sum(jax.nn.logsumexp(per_chunk, 0) - jnp.log(samples))

@@ -6,12 +6,19 @@ every epoch) from one player of a trajectory:
     ELBO(chunk) = E_{z ~ q(z | chunk)} [ sum_t log p(a_t | z, tau_0..t-1) ] - beta * KL(q(z | chunk) || N(0, I))
 
 (one-sample reparameterised estimate; the loss is -ELBO summed over a batch and divided by its number of steps).
-After every epoch the validation log-likelihood and KL are measured, and for each target in `kl_targets` the model
-with the best validation log-likelihood among the epochs whose validation KL lies in [0.7 x target, target) is
-kept (among those under the target when none does).
-`kl_target` (32 by default, 7 for forced_coordination with CoMeDi, as in the paper) names the model the artifact
-serves. That selection means something only if validation KL comes down to the target while the model is good,
-so beta follows one of two schedules:
+After every epoch the validation log-likelihood and KL are measured, and for each target in `kl_targets` one
+epoch's model is kept. `kl_target` (32 by default, 7 for forced_coordination with CoMeDi, as in the paper) names
+the model the artifact serves. The config's `schedule` says how beta moves and which epoch is kept:
+
+* "band" (ours, the default): beta follows `beta_schedule` (below); the kept model has the best validation
+  log-likelihood among the epochs whose validation KL lies in [KL_BAND x target, target) (among those under the
+  target when none does);
+* "official" (the official code's): beta linear from `beta_start` to `beta_end` (0.01 -> 1) over the epochs, and
+  the kept model has the best validation log-likelihood among the epochs whose KL is under the target, with no
+  lower bound. It implies beta_schedule "linear" (the config records it so; the "kl" fields go unused).
+
+The band's selection means something only if validation KL comes down to the target while the model is good,
+so its beta_schedule is one of:
 
 * "kl" (training a VAE): `warmup_epochs` at `beta_start` (0.01: the latent is nearly free, so the encoder learns
   to use it and KL rises well above the target), then after every epoch beta moves one step, times or divided by
@@ -24,6 +31,9 @@ so beta follows one of two schedules:
 * "linear": beta_start -> beta_end linearly over the epochs (fine-tuning: DFT at a constant beta, FFT 0.01 -> 2).
 
 Fine-tuning (GAMMA-HA) reuses the same loop: `train="decoder"` freezes the encoder (DFT); `train="all"` is FFT.
+It sets beta_schedule "linear" itself and keeps the base model's `schedule`, hence its selection rule.
+At the end the served model's aggregate posterior is measured: the mean and full covariance of its encoder means
+over a fixed random set of training chunks, the sampler "aggregate" = N(mean, cov) beside the prior N(0, I).
 """
 
 from __future__ import annotations
@@ -52,7 +62,12 @@ from gamma_coop.training import ResumableRun
 VAE_FORMAT = "gamma-vae-v2"  # v2: the GRU written out (sequences hoist its input half), new parameter names
 KL_BAND = 0.7  # a served model's validation KL should lie in [KL_BAND x target, target)
 KL_TARGETS = (1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100, 150)
+SCHEDULES = ("band", "official")
 MODELS = "models.npz"
+AGGREGATE = "aggregate"    # the sampler N(mean, cov) of the encoder means over training chunks
+AGGREGATE_WINDOWS = 4096   # the training chunks it is measured on, at most
+MIN_VARIANCE = 1e-6        # added to its covariance, whose Cholesky factor needs it positive definite (a latent
+                           # dimension the encoder ignores has no spread; human_diag's std floor 1e-3, squared)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +81,8 @@ class VAETrainConfig:
     beta_start: float = 0.01
     beta_end: float = 1.0
     beta_min: float = 1e-4        # "kl": the lowest beta the control may reach (below beta_start)
-    beta_schedule: str = "kl"     # "kl" (controlled towards the KL target) or "linear"
+    schedule: str = "band"        # "band" (ours) or "official" (linear beta, selection with no lower bound)
+    beta_schedule: str = "kl"     # "kl" (controlled towards the KL target) or "linear"; "official" makes it linear
     warmup_epochs: int = 3        # "kl": epochs at beta_start before the control starts
     beta_step: float = 1.5        # "kl": the factor of one step
     kl_band: tuple[float, float] = (0.75, 0.95)  # "kl": where validation KL is held, as fractions of kl_target
@@ -79,6 +95,10 @@ class VAETrainConfig:
     seed: int = 0
 
     def __post_init__(self):
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, not {self.schedule!r}")
+        if self.schedule == "official":  # the official code anneals beta linearly; recorded so in the manifest
+            object.__setattr__(self, "beta_schedule", "linear")
         if self.train not in ("all", "decoder"):
             raise ValueError(f"train must be 'all' or 'decoder', not {self.train!r}")
         if self.kl_target not in self.kl_targets:
@@ -106,6 +126,11 @@ class VAETrainConfig:
         kl, beta = val_kl[-1], betas[-1]
         beta = beta * self.beta_step if kl > high else beta / self.beta_step if kl < low else beta
         return float(min(max(beta, self.beta_min), self.beta_end))
+
+    @property
+    def selection_band(self) -> Optional[float]:
+        """The lowest validation KL a kept model may have, as a fraction of its target (None: no lower bound)."""
+        return KL_BAND if self.schedule == "band" else None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -153,16 +178,18 @@ def loss_fn(cfg: VAEConfig, params, obs, actions, mask, key, beta):
     return (-recon.sum() + beta * kl.sum()) / steps, (recon.sum() / steps, kl.mean())
 
 
-def select_epochs(val_ll, val_kl, targets, band: float = KL_BAND) -> list[Optional[int]]:
+def select_epochs(val_ll, val_kl, targets, band: Optional[float] = KL_BAND) -> list[Optional[int]]:
     """For each KL target t, the epoch with the best validation log-likelihood among those whose validation KL
     lies in [band x t, t); when none does, among those under t (None when no epoch is under t). A lower KL can
     score a better likelihood (a latent the decoder barely uses generalises as well), so the band is what keeps
-    the served model at the information its target asks for."""
+    the served model at the information its target asks for. band None: among all epochs under t (the official
+    rule)."""
     val_ll, val_kl = np.asarray(val_ll, float), np.asarray(val_kl, float)
     out = []
     for target in targets:
-        near = np.flatnonzero((val_kl < target) & (val_kl >= band * target))
-        ok = near if len(near) else np.flatnonzero(val_kl < target)
+        under = np.flatnonzero(val_kl < target)
+        near = under if band is None else under[val_kl[under] >= band * target]
+        ok = near if len(near) else under
         out.append(int(ok[np.argmax(val_ll[ok])]) if len(ok) else None)
     return out
 
@@ -209,14 +236,23 @@ class VAE:
     manifest: dict
 
     def sampler(self, name: str = "prior") -> tuple[np.ndarray, np.ndarray]:
-        """(mean, std) of a latent sampler: "prior" = N(0, I); fine-tuned models add "human" = N(z_bar, I) and
-        "human_diag" = N(z_bar, diag(empirical variance))."""
+        """(mean [L], scale [L, L]) of a latent sampler, z = mean + scale @ eps with eps ~ N(0, I): "prior" =
+        N(0, I); "aggregate" = N(mean, cov) of the served model's encoder means over training chunks; fine-tuned
+        models add "human" = N(z_bar, I) and "human_diag" = N(z_bar, diag(empirical variance)). A diagonal
+        sampler's scale is diag(std)."""
         samplers = self.manifest.get("samplers", {})
         if name == "prior":
-            return np.zeros(self.net.latent, np.float32), np.ones(self.net.latent, np.float32)
+            return np.zeros(self.net.latent, np.float32), np.eye(self.net.latent, dtype=np.float32)
+        if name == AGGREGATE:
+            if AGGREGATE not in self.manifest:
+                raise ValueError(f"{self.path}: this VAE predates the {AGGREGATE!r} sampler (its manifest has no "
+                                 f"aggregate-posterior statistics); train it again to sample z from it")
+            stats = self.manifest[AGGREGATE]
+            return np.asarray(stats["mean"], np.float32), np.asarray(stats["scale"], np.float32)
         if name not in samplers:
-            raise ValueError(f"{self.path}: no sampler {name!r} (has: prior, {', '.join(samplers) or 'no others'})")
-        return np.asarray(samplers[name]["mean"], np.float32), np.asarray(samplers[name]["std"], np.float32)
+            has = ["prior", *([AGGREGATE] if AGGREGATE in self.manifest else []), *samplers]
+            raise ValueError(f"{self.path}: no sampler {name!r} (has: {', '.join(has)})")
+        return np.asarray(samplers[name]["mean"], np.float32), np.diag(np.asarray(samplers[name]["std"], np.float32))
 
 
 def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, resume: bool = False,
@@ -262,12 +298,14 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
             history.append({"epoch": epoch, "beta": beta, "train_loss": float(train_loss),
                             "train_ll": float(train_ll), "train_kl": float(train_kl),
                             **{f"val_{k}": v for k, v in val.items()}})
-            chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)
+            chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets,
+                                   band=cfg.selection_band)
             state["kept"] = [state["params"] if c == epoch else kept for c, kept in zip(chosen, state["kept"])]
             run.save(state, history, epoch + 1)
             update(f"beta {beta:.3g}  val ll/step {val['ll']:.3f}  KL {val['kl']:.1f}  acc {val['accuracy']:.3f}")
 
-    chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets)
+    chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets,
+                           band=cfg.selection_band)
     selection = [{"kl_target": t, "epoch": c, **({k: history[c][f"val_{k}"] for k in ("ll", "kl", "accuracy")}
                                                  if c is not None else {})}
                  for t, c in zip(cfg.kl_targets, chosen)]
@@ -277,22 +315,70 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
                               f"(lowest {min(h['val_kl'] for h in history):.1f}); train longer or pick a larger "
                               f"kl_target; the per-epoch metrics are in {out / 'metrics.csv'}")
     served_kl = history[chosen[served]]["val_kl"]
-    if math.isfinite(cfg.kl_target) and served_kl < KL_BAND * cfg.kl_target:
-        console.print(f"[yellow]VAE: the served model's validation KL is {served_kl:.1f}, under {KL_BAND} x its target "
+    band = cfg.selection_band  # without a band, a KL far under the target is the rule's choice, not a warning
+    if band is not None and math.isfinite(cfg.kl_target) and served_kl < band * cfg.kl_target:
+        console.print(f"[yellow]VAE: the served model's validation KL is {served_kl:.1f}, under {band} x its target "
                       f"{cfg.kl_target:g} (the highest KL of any epoch: {max(h['val_kl'] for h in history):.1f}); "
                       f"the data or the epochs do not let the latent carry that much[/]")
     kept = {target_key(t): state["kept"][i] for i, (t, c) in enumerate(zip(cfg.kl_targets, chosen)) if c is not None}
     save_checkpoint(out / MODELS, kept, {"targets": list(kept)})
+    aggregate_on = aggregate_windows(seqs, cfg.chunk, train_rows, cfg.seed)
+    means = posterior_means(cfg.net, state["kept"][served]["encoder"], replay, aggregate_on)
+    aggregate = {**aggregate_posterior(means), "windows": len(aggregate_on)}
     env = seqs.env
     manifest = {"format": VAE_FORMAT, "layout": env.layout.name, "dynamics": env.dynamics,
                 "horizon": env.horizon, "net": dataclasses.asdict(cfg.net), "config": cfg.to_dict(),
                 "data": {"source": source, "trajectories": len(seqs), "train_trajectories": len(train_rows),
                          "val_trajectories": len(val_rows), "val_windows": len(val_w), "val_rows": val_rows.tolist()},
-                "kl_target": cfg.kl_target, "selection": selection, "served": selection[served],
-                "wall_s": time.perf_counter() - t0, **(extra or {})}
+                "kl_target": cfg.kl_target, "schedule": cfg.schedule, "selection": selection,
+                "served": selection[served], AGGREGATE: aggregate, "wall_s": time.perf_counter() - t0, **(extra or {})}
     manifest["code_version"] = code_version()
     write_manifest(out, manifest)
     return load_vae(out)
+
+
+def aggregate_windows(seqs: Sequences, chunk: int, rows: np.ndarray, seed: int) -> np.ndarray:
+    """The training chunks the aggregate posterior is measured on: random windows of `rows` as an epoch draws
+    them (from a stream of their own), a fixed random AGGREGATE_WINDOWS of them when there are more."""
+    rng = np.random.default_rng([seed, 10**6])  # the epochs draw from [seed, epoch]
+    windows = random_windows(rng, seqs, chunk, rows)
+    if len(windows) <= AGGREGATE_WINDOWS:
+        return windows
+    return windows[np.sort(rng.choice(len(windows), AGGREGATE_WINDOWS, replace=False))]
+
+
+def aggregate_posterior(means: np.ndarray) -> dict:
+    """The moments of encoder means [N, L], as the manifest keeps them: mean, covariance (ddof 1; the identity
+    from a single chunk, which has no spread to measure) and `scale`, the lower-triangular Cholesky factor of
+    cov + MIN_VARIANCE I."""
+    means = np.asarray(means, np.float64)
+    cov = np.atleast_2d(np.cov(means, rowvar=False)) if len(means) > 1 else np.eye(means.shape[1])
+    scale = np.linalg.cholesky(cov + MIN_VARIANCE * np.eye(len(cov)))
+    return {"mean": means.mean(0).tolist(), "cov": cov.tolist(), "scale": scale.tolist()}
+
+
+def posterior_means(cfg: VAEConfig, enc_params, replay: Replayer, windows: np.ndarray, batch: int = 256) -> np.ndarray:
+    """Posterior means [N, L] of the windows, in batches of one shape (the last one padded with repeats), so a new
+    number of windows does not compile the encoder again."""
+    n = len(windows)
+    if n == 0:
+        return np.zeros((0, cfg.latent), np.float32)
+    padded = np.concatenate([windows, np.repeat(windows[-1:], -n % batch, 0)])
+    out = [np.asarray(_posterior_mean(cfg, enc_params, replay(padded[i:i + batch])))
+           for i in range(0, len(padded), batch)]
+    return np.concatenate(out)[:n]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _posterior_mean(cfg: VAEConfig, enc_params, batch):
+    obs, actions, mask = batch
+    return encode(cfg, enc_params, obs, actions, mask)[0]
+
+
+def sample_latent(mean, scale, eps):
+    """z = mean + scale @ eps for standard normal eps [..., L]. At full float32 precision (a GPU's default may
+    round to TF32) a diagonal scale gives exactly mean + std * eps, the draw from before scales were matrices."""
+    return mean + jnp.matmul(eps, scale.T, precision=jax.lax.Precision.HIGHEST)
 
 
 def evaluate(cfg: VAEConfig, params, replay: Replayer, windows: np.ndarray, key, batch: int = 256) -> dict:
@@ -335,6 +421,7 @@ def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
                 init_vae(net, jax.random.PRNGKey(0), example_obs(m["layout"], net.obs)))
 
     manifest, (net, target, template) = read_manifest(path, "VAE", parse)
+    manifest.setdefault("schedule", "band")  # made before schedules were named: all were band
     targets = read_checkpoint(path / MODELS)[0].get("targets", [])
     if target not in targets:
         raise CheckpointError(f"{path}: no model for KL target {target} (has {', '.join(targets)})")
