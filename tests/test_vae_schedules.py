@@ -207,6 +207,19 @@ def test_a_vae_from_before_the_aggregate_sampler_says_so(official, tmp_path):
         PartnerSource.parse(f"vae:{old}:aggregate").load()
 
 
+def test_a_vae_whose_weights_are_not_finite_is_refused_at_load(official, tmp_path):
+    from gamma_coop.artifacts import CheckpointError
+    from gamma_coop.generative.vae import MODELS
+    damaged = tmp_path / "nan-vae"
+    shutil.copytree(official[0].path, damaged)
+    with np.load(damaged / MODELS) as z:
+        arrays = dict(z)
+    arrays["leaf00000"] = np.full_like(arrays["leaf00000"], np.nan)  # one weight array of the served model
+    np.savez(damaged / MODELS, **arrays)
+    with pytest.raises(CheckpointError, match="NaN or infinite values"):
+        load_vae(damaged)
+
+
 def test_train_vae_cli_refuses_an_unknown_schedule(tmp_path):
     from gamma_coop.cli import app
     runner = CliRunner()

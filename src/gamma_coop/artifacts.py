@@ -162,9 +162,11 @@ def read_checkpoint(path: Path) -> tuple[dict, list[np.ndarray], list[str]]:
     return header["meta"], leaves, header["paths"]
 
 
-def load_checkpoint(path: Path, template, expect: dict | None = None):
+def load_checkpoint(path: Path, template, expect: dict | None = None, finite: bool = False):
     """The checkpoint's tree, restored into `template`'s structure, and its metadata. Every key of `expect`
-    must equal the saved metadata (e.g. the config fingerprint), and every leaf must match in shape and dtype."""
+    must equal the saved metadata (e.g. the config fingerprint), and every leaf must match in shape and dtype.
+    finite: every floating-point value must be finite (a model's parameters: NaN weights play as one action,
+    which an evaluation would report as a score)."""
     meta, leaves, paths = read_checkpoint(path)
     for key, value in (expect or {}).items():
         if meta.get(key) != value:
@@ -177,5 +179,8 @@ def load_checkpoint(path: Path, template, expect: dict | None = None):
         if want.shape != got.shape or want.dtype != got.dtype:
             raise CheckpointError(f"{path}: {name} is {got.dtype}{list(got.shape)}, "
                                   f"expected {want.dtype}{list(want.shape)}")
+        if finite and np.issubdtype(got.dtype, np.floating) and not np.isfinite(got).all():
+            raise CheckpointError(f"{path}: {name} holds {int((~np.isfinite(got)).sum())} NaN or infinite values; "
+                                  f"the model diverged in training or the file was damaged")
     treedef = jax.tree_util.tree_structure(template)
     return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(x) for x in leaves]), meta

@@ -425,7 +425,7 @@ def load_vae(path: Path, kl_target: Optional[float] = None) -> VAE:
     targets = read_checkpoint(path / MODELS)[0].get("targets", [])
     if target not in targets:
         raise CheckpointError(f"{path}: no model for KL target {target} (has {', '.join(targets)})")
-    models, _ = load_checkpoint(path / MODELS, {t: template for t in targets})
+    models, _ = load_checkpoint(path / MODELS, {t: template for t in targets}, finite=True)
     return VAE(path, manifest["layout"], manifest["dynamics"], int(manifest["horizon"]), net, models[target], manifest)
 
 

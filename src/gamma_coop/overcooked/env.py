@@ -36,6 +36,14 @@ class Overcooked:
 
     def __init__(self, layout: L.Layout | str, dynamics: str | None = None, horizon: int = 400,
                  random_start_pos: bool = False, random_object_prob: float = 0.0):
+        if not isinstance(layout, (str, L.Layout)):
+            raise TypeError(f"layout must be a layout name, a .layout path or a Layout, not {type(layout).__name__} "
+                            f"{layout!r}")
+        # 2.5 would silently become 2, and 0 or less ends every episode before its first step
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise ValueError(f"horizon must be a positive whole number of steps, not {horizon!r}")
+        if not 0.0 <= float(random_object_prob) <= 1.0:
+            raise ValueError(f"random_object_prob must be a probability in [0, 1], not {random_object_prob!r}")
         layout = L.load_layout(layout) if isinstance(layout, str) else layout
         if layout.num_players != 2:
             raise ValueError(f"layout {layout.name!r} has {layout.num_players} players; this game is for two")

@@ -112,7 +112,7 @@ def load_population(path: Path) -> Population:
     template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), obs[None],
                                    jnp.ones(1, bool))
     template = jax.tree.map(lambda p: jnp.zeros((len(members), *p.shape), p.dtype), template)
-    params, meta = load_checkpoint(path / PARAMS, template)
+    params, meta = load_checkpoint(path / PARAMS, template, finite=True)
     if meta.get("members") != len(members):
         raise CheckpointError(f"{path}: params hold {meta.get('members')} members, the manifest lists {len(members)}")
     return Population(path, manifest["method"], manifest["layout"], manifest["dynamics"], int(manifest["horizon"]),
