@@ -98,3 +98,17 @@ def test_bad_input_gets_one_clear_message(tmp_path):
     for args, message in cases:
         r = runner.invoke(app, args)
         assert r.exit_code == 2 and message in r.output, (args, r.output)
+
+
+def test_answers_csv_neutralises_formulas_and_json_keeps_them(tmp_path):
+    import csv
+    import json
+
+    from gamma_coop.study.report import ANSWER_COLUMNS, _write_answers
+    typed = ['=HYPERLINK("http://x.invalid","click")', "+cmd", "-2+3", "@SUM(A1)", "fine, thanks", 4]
+    answers = [{**dict.fromkeys(ANSWER_COLUMNS, ""), "question": "free", "answer": a} for a in typed]
+    _write_answers(answers, tmp_path)
+    with open(tmp_path / "answers.csv", newline="") as f:
+        cells = [r["answer"] for r in csv.DictReader(f)]
+    assert cells == ["'" + a for a in typed[:4]] + ["fine, thanks", "4"]
+    assert [a["answer"] for a in json.loads((tmp_path / "answers.json").read_text())] == typed

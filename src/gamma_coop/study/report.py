@@ -178,12 +178,22 @@ ANSWER_COLUMNS = ("participant", "pid", "attention_passed", "page", "kind", "rou
                   "question", "answer")
 
 
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")  # what a spreadsheet reads as the start of a formula
+
+
+def spreadsheet_safe(value):
+    """A CSV cell a spreadsheet shows as text: a string a participant typed that starts like a formula
+    (=HYPERLINK(...), +cmd, @SUM) gets a leading apostrophe (OWASP's CSV-injection rule); anything else as is."""
+    return "'" + value if isinstance(value, str) and value.startswith(FORMULA_STARTS) else value
+
+
 def _write_answers(answers: list[dict], out: Path) -> None:
-    """answers.csv (one row per answer; free text as written, quoted by the csv module) and answers.json."""
+    """answers.csv (one row per answer, quoted by the csv module, formula-like text neutralised) and answers.json
+    (every answer exactly as written)."""
     import csv
     import json
     with open(out / "answers.csv", "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, ANSWER_COLUMNS)
         writer.writeheader()
-        writer.writerows(answers)
+        writer.writerows({k: spreadsheet_safe(v) for k, v in a.items()} for a in answers)
     (out / "answers.json").write_text(json.dumps(answers, indent=1, ensure_ascii=False), encoding="utf-8")
