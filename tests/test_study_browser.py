@@ -146,7 +146,9 @@ def test_a_dropped_connection_is_retried_and_the_participant_is_told(tmp_path, b
     data["rounds"].update(agents=["random"], survey=False)
     server = ServerProcess(_toml(data, tmp_path / "study.toml")).start()
     try:
-        page = browser.new_page()
+        # Playwright evaluates wait_for_function's string predicates with eval, which the pages' CSP forbids (the
+        # tests above run the app itself under that CSP)
+        page = browser.new_page(bypass_csp=True)
         page.goto(f"{server.url}/join?pid=reconnect")
         page.wait_for_function("document.querySelector('canvas#game') && Number("
                                "document.getElementById('time-left').textContent) < 58", timeout=20_000)

@@ -341,6 +341,7 @@ def test_one_participant_per_panel_id_even_when_joins_race(client):
     again = _join(client, "panel-42")                        # the link clicked again: back to where they were
     assert again == tokens[0] and client.get(f"/api/s/{again}").json()["kind"] == "instructions"
     assert len(database_rows(client.runtime.config.database_url)["participants"]) == 1
+    assert _join(client, "PANEL-42") == again                # ids are case-insensitive: the same person
     assert _join(client, "panel-43") != again
     # an id with a trailing newline is not the same id, nor a valid one
     assert client.get("/join", params={"pid": "panel-42\n"}, follow_redirects=False).status_code == 422
@@ -363,3 +364,12 @@ def test_the_export_leaves_no_temporary_folder_and_a_last_game_finishes_the_part
         r = client.get("/api/admin/export", headers={"Authorization": f"Bearer {ADMIN}"})
         assert r.status_code == 200 and len(r.content) > 100
         assert set(Path(tempfile.gettempdir()).glob("study-export-*")) == before
+
+
+def test_every_page_forbids_framing_and_foreign_scripts(client):
+    token = _join(client)
+    for path in ("/", f"/s/{token}", "/static/app.js", f"/api/s/{token}", "/admin"):
+        headers = client.get(path).headers
+        policy = headers.get("content-security-policy", "")
+        assert "frame-ancestors 'none'" in policy and "script-src 'self'" in policy, path
+        assert headers.get("x-frame-options") == "DENY", path

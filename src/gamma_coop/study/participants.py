@@ -53,11 +53,14 @@ class Participants:
 
     def invite(self, external_id: Optional[str]) -> Participant:
         """Enrolment with an external id checked first (letters, digits, '_', '-', '.'). One participant per
-        external id: a second join with it (a re-clicked link, two at once) returns the first one's session."""
+        external id: a second join with it (a re-clicked link, two at once) returns the first one's session.
+        Ids are compared and stored in lower case: panels' ids are case-insensitive, so "ABC" and "abc" are one
+        person."""
         if external_id is None:
             return self.enroll(None)
         if not _EXTERNAL_ID.fullmatch(external_id):
             raise BadExternalId()
+        external_id = external_id.lower()
         existing = self._with_external_id(external_id)
         if existing is not None:
             return existing

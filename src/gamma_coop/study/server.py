@@ -44,6 +44,8 @@ from gamma_coop.study.storage import COMPLETE, Database, GameRecord, Participant
 log = logging.getLogger("gamma_coop.study")
 
 MAX_BODY_BYTES = 64 * 1024
+CONTENT_SECURITY_POLICY = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+                           "connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
 FLOOD_MESSAGES = 200    # messages refused in a row by the rate limit, after which a socket is closed
 FLOOD_COOLDOWN_S = 10.0  # ... and its session may not open another one for this long (no reconnect storm)
 COOLING_DOWN = "too many messages; wait before reconnecting"
@@ -123,6 +125,10 @@ def create_app(runtime: Runtime) -> FastAPI:
         response = await call_next(request)
         response.headers["X-Content-Type-Options"] = "nosniff"
         response.headers["Referrer-Policy"] = "no-referrer"  # session tokens are in the URL
+        # the pages load only their own scripts and styles: an injected <script> or inline handler does not run,
+        # and no other site may frame a page to click through it for a participant
+        response.headers["Content-Security-Policy"] = CONTENT_SECURITY_POLICY
+        response.headers["X-Frame-Options"] = "DENY"  # frame-ancestors for browsers without CSP 2
         return response
 
     def static_page(name: str) -> HTMLResponse:
