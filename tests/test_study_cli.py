@@ -112,3 +112,33 @@ def test_answers_csv_neutralises_formulas_and_json_keeps_them(tmp_path):
         cells = [r["answer"] for r in csv.DictReader(f)]
     assert cells == ["'" + a for a in typed[:4]] + ["fine, thanks", "4"]
     assert [a["answer"] for a in json.loads((tmp_path / "answers.json").read_text())] == typed
+
+
+def test_bad_databases_and_outputs_are_one_error_line_each(played, tmp_path):
+    """Each input a study command cannot use ends in one error line (exit 2), not a traceback."""
+    from study_support import write_config
+    url, _ = played
+    garbage = tmp_path / "garbage.db"
+    garbage.write_bytes(b"this is not a database" * 100)
+
+    def serve_with(database: str) -> list[str]:
+        folder = tmp_path / f"config{abs(hash(database))}"
+        folder.mkdir()
+        return ["study", "serve", "--config", str(write_config(folder, database=database)), "--port", "8799"]
+
+    cases = [(["bench", "study", "--layout", "nope", "--games", "1"], "unknown layout 'nope'"),
+             (serve_with("postgresql://user@localhost/study"), "no database driver"),
+             (serve_with("notaurl"), "is not a database URL"),
+             (serve_with(f"sqlite:///{tmp_path}"), "cannot be used as the study database"),
+             (serve_with(f"sqlite:///{garbage}"), "file is not a database"),
+             (["study", "export", "--db", "notaurl", "--out", str(tmp_path / "x.npz")], "is not a database URL"),
+             (["study", "export", "--db", f"sqlite:///{garbage}", "--out", str(tmp_path / "x.npz")],
+              "file is not a database"),
+             (["study", "export", "--db", url, "--out", "/proc/x.npz"], "/proc/x.npz: cannot be written"),
+             (["study", "report", "--db", f"sqlite:///{garbage}", "--out", str(tmp_path / "rep")],
+              "file is not a database"),
+             (["study", "report", "--db", url, "--out", "/proc/rep"], "/proc/rep: cannot be written")]
+    for args, message in cases:
+        r = runner.invoke(app, args)
+        assert r.exit_code == 2 and message in r.output, (args, r.output, r.exception)
+        assert "Traceback" not in r.output and isinstance(r.exception, SystemExit), args

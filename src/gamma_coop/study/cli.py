@@ -51,8 +51,21 @@ def _database(config: Optional[Path], db: Optional[str]):
     url = _config(config).database_url if config else db
     if url.startswith("sqlite:///") and not Path(url.removeprefix("sqlite:///")).is_file():
         _fail(f"{url}: no such database (has the study been served yet?)")
-    from gamma_coop.study.storage import Database
-    return Database(url)
+    from gamma_coop.study.storage import Database, DatabaseUnusable
+    try:
+        return Database(url)
+    except DatabaseUnusable as err:
+        _fail(str(err))
+
+
+def _runtime(config, token: Optional[str] = None):
+    """The server's runtime for a config, or one error line when its database cannot be used."""
+    from gamma_coop.study.server import Runtime
+    from gamma_coop.study.storage import DatabaseUnusable
+    try:
+        return Runtime(config, token)
+    except DatabaseUnusable as err:
+        _fail(str(err))
 
 
 def _prepare(runtime) -> None:
@@ -109,9 +122,8 @@ def serve(config: Path = typer.Option(..., help="the study's TOML config"),
           status_every: float = typer.Option(30.0, help="seconds between status lines (0: none)")):
     """Serve the study: participants start at /join (or an admin invite link); admins at /admin."""
     cfg = _config(config)
-    from gamma_coop.study.server import Runtime
     token = os.environ.get(ADMIN_TOKEN_ENV)
-    runtime = Runtime(cfg, token)
+    runtime = _runtime(cfg, token)
     _prepare(runtime)
     base = f"http://{host}:{port}"
     err_console.print(f"[bold]{cfg.study.title}[/]: {len(cfg.agents)} agents, rounds on "
@@ -143,6 +155,8 @@ def export(out: Path = typer.Option(..., help="trajectory file (.npz) to write")
                                               progress=lambda d, t: progress.update(task, completed=d, total=t))
     except NoGamesError as err:
         _fail(str(err))
+    except OSError as err:
+        _fail(f"{out}: cannot be written ({err.strerror or err})")
     problems = check_replay(path)
     for line in problems[:5]:
         err_console.print(f"[yellow]mismatch:[/] {line}")
@@ -165,7 +179,10 @@ def report(out: Path = typer.Option(Path("study_report"), help="folder for repor
     title = _config(config).study.title if config else "Study"
     with err_console.status("computing the report"):
         result = build_report(database, attentive_only=not all_participants)
-        path = write_report(result, out, title)
+        try:
+            path = write_report(result, out, title)
+        except OSError as err:
+            _fail(f"{out}: cannot be written ({err.strerror or err})")
     table = Table("layout", "agent", "rounds", "score (mean +- SE)", title="team score per agent")
     for r in result.scores:
         table.add_row(r.layout, r.agent, str(r.n), f"{r.mean:.1f} +- {r.se:.1f}")
@@ -193,7 +210,6 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. z
     """Play one game in the browser with an agent (a local study of one round; Ctrl-C to stop)."""
     _need_study_extra()
     from gamma_coop.study.config import StudyConfigError, parse_config
-    from gamma_coop.study.server import Runtime
     if layout is None:  # the agent's own game: read it after the same checks the study makes (agent roots)
         from gamma_coop.sources import SourceError
         from gamma_coop.study.agents import AgentSourceError, check_source
@@ -211,7 +227,7 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. z
         config = parse_config(data, Path.cwd(), "gamma play")
     except StudyConfigError as err:
         _fail(str(err))
-    runtime = Runtime(config)
+    runtime = _runtime(config)
     _prepare(runtime)
     url = f"http://{host}:{port}/s/{runtime.enroll('local').token}"
     console.print(f"play {agent} on {layout}: [bold]{url}[/]  (the game is kept in {database}; Ctrl-C to stop)")
@@ -234,7 +250,7 @@ def bench_study(games: int = typer.Option(20, min=1, help="concurrent scripted p
         try:
             r = run_bench(games, layout, tick_ms, horizon, agent, hostile=hostile,
                           progress=lambda message: status.update(message))
-        except RuntimeError as err:
+        except (RuntimeError, ValueError) as err:  # ValueError: e.g. an unknown layout
             _fail(str(err))
     table = Table("measure", "value", "target", title=f"study load: {games} games x {horizon} steps on {layout} "
                   f"({r.wall_s:.0f} s)")

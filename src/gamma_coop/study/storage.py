@@ -118,9 +118,26 @@ def state_from_json(data: dict) -> State:
     return State(**{name: jnp.asarray(np.asarray(values, dtype)) for name, (dtype, values) in data.items()})
 
 
+class DatabaseUnusable(ValueError):
+    """A database URL that names no database this process can open and write: the message says which and why."""
+
+
 class Database:
     def __init__(self, url: str):
+        """Open (or create) the study database; anything that keeps it from being used is one DatabaseUnusable."""
+        from sqlalchemy.exc import ArgumentError, NoSuchModuleError, SQLAlchemyError
         self.url = url
+        try:
+            self._open(url)
+        except ArgumentError:
+            raise DatabaseUnusable(f"{url!r} is not a database URL (for example sqlite:///study.db)") from None
+        except (NoSuchModuleError, ImportError) as err:  # an unknown dialect, or its driver package missing
+            raise DatabaseUnusable(f"{url}: no database driver for it is installed ({err})") from None
+        except (SQLAlchemyError, OSError) as err:
+            cause = getattr(err, "orig", None) or err  # the driver's own words, without SQLAlchemy's wrapping
+            raise DatabaseUnusable(f"{url}: cannot be used as the study database ({cause})") from None
+
+    def _open(self, url: str) -> None:
         sqlite = url.startswith("sqlite")
         if url.startswith("sqlite:///") and url != "sqlite:///:memory:":
             Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
