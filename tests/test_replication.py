@@ -11,8 +11,9 @@ import pytest
 from scipy import stats as scipy_stats
 
 from gamma_coop.evaluation import stats
-from gamma_coop.evaluation.replication import (analyse, base_seeds_for_power, paired_t_greater, power_paired_t,
-                                               wilcoxon_greater, write_replication_report)
+from gamma_coop.evaluation.replication import (analyse, base_seeds_for_power, minimum_detectable_effect,
+                                               paired_t_greater, power_paired_t, wilcoxon_greater,
+                                               write_replication_report)
 
 FAMILIES = {  # name: (family, base, exploits_proxy)
     "FCP": ("baseline", None, False),
@@ -72,6 +73,7 @@ def test_differences_and_variance_components_by_hand():
     assert row["var_within"] == pytest.approx(statistics.mean(within))
     assert row["tau2"] == pytest.approx(max(0.0, statistics.variance(d) - statistics.mean(within)))
     assert row["tau2"] > 0
+    assert row["mde_80"] == pytest.approx(minimum_detectable_effect(statistics.stdev(d), len(d)))
 
     for arm, values in (("treatment", treatment), ("control", control)):
         components = row["arms"][arm]
@@ -260,10 +262,19 @@ def test_report_writes_markdown_html_and_the_effects_figure(tmp_path):
     assert path == tmp_path / "replication" / "report.md"
     text = path.read_text()
     for header in ("| hypothesis | base seeds | mean d | 95% CI | p (paired t) | p (Holm) | p (Wilcoxon) | "
-                   "var_between | var_within | tau² | significant |", "| base seed |", "with heldout",
-                   "with bc_test", "FCP+GAMMA > FCP", "![", "effects.png"):
+                   "var_between | var_within | tau² | MDE (power 0.8) | significant |", "| base seed |",
+                   "with heldout", "with bc_test", "FCP+GAMMA > FCP", "![", "effects.png"):
         assert header in text
     row = analysis["partners"]["heldout"][0]
     assert f"{row['mean_d']:+.1f}" in text and f"{row['p_t']:.3g}" in text
     assert (tmp_path / "replication" / "effects.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "data:image/png;base64," in (tmp_path / "replication" / "report.html").read_text()
+
+
+def test_the_minimum_detectable_effect_is_where_the_power_reaches_the_goal():
+    mde = minimum_detectable_effect(30.0, 10)
+    assert power_paired_t(mde, 30.0, 10) == pytest.approx(0.8, abs=1e-6)
+    assert power_paired_t(0.99 * mde, 30.0, 10) < 0.8 < power_paired_t(1.01 * mde, 30.0, 10)
+    assert 25 < mde < 31  # the plan's table: 30.0 for SD 35 at 10 base seeds scales to about 25.7 for SD 30
+    assert minimum_detectable_effect(30.0, 20) < mde and minimum_detectable_effect(60.0, 10) == pytest.approx(2 * mde)
+    assert math.isnan(minimum_detectable_effect(30.0, 1)) and math.isnan(minimum_detectable_effect(0.0, 10))

@@ -58,7 +58,7 @@ def analyse(documents: Sequence[dict], hypotheses: Sequence[tuple[str, str]], pa
       {"layout", "preset", "base_seeds", "hypotheses": [[treatment, control], ...], "n_boot", "seed", "alpha",
        "partners": {partner: [row, ...]}}, one row per hypothesis judged with that partner:
       {"treatment", "control", "n_base_seeds", "mean_d", "ci_low", "ci_high", "t", "p_t", "p_holm", "significant",
-       "w", "p_wilcoxon", "var_between", "var_within", "tau2",
+       "w", "p_wilcoxon", "var_between", "var_within", "tau2", "mde_80" (see `minimum_detectable_effect`),
        "arms": {"treatment": arm, "control": arm}, arm = {"method", "var_between_means", "var_within_pooled"},
        "per_base_seed": [{"base_seed", "d", "se_within", "mean_treatment", "mean_control", "n_treatment",
                           "n_control"}, ...]}
@@ -134,6 +134,7 @@ def _hypothesis_row(documents: list[dict], treatment: str, control: str, partner
             "t": t, "p_t": p_t, "w": w, "p_wilcoxon": p_wilcoxon, "var_between": var_between, "var_within": var_within,
             # np.maximum, not max: a nan variance (one Cooperator seed) must stay nan, not become 0
             "tau2": float(np.maximum(0.0, var_between - var_within)),
+            "mde_80": minimum_detectable_effect(float(np.sqrt(var_between)), len(d)),
             "arms": {arm: {"method": method, **_arm_components(arms[arm])} for arm, method in methods.items()},
             "per_base_seed": per_base_seed}
 
@@ -226,6 +227,17 @@ def base_seeds_for_power(effect: float, sd: float, power: float = 0.8, alpha: fl
     raise ValueError(f"{max_n} base seeds do not reach power {power} for effect {effect} with sd {sd}")
 
 
+def minimum_detectable_effect(sd: float, n: int, power: float = 0.8, alpha: float = ALPHA) -> float:
+    """The smallest true mean difference the paired t-test over n base seeds detects with `power`, when d has
+    standard deviation `sd` (the plan's MDE, restated with the spread a run observed). nan without a test (n < 2)
+    or without a spread (sd not positive)."""
+    from scipy import optimize
+    if n < 2 or not sd > 0:
+        return float("nan")
+    return float(optimize.brentq(lambda effect: power_paired_t(effect, sd, n, alpha) - power, 0.0, 100.0 * sd,
+                                 xtol=1e-9 * sd))
+
+
 # ------------------------------------------------------------------------------------------------ report
 def write_replication_report(analysis: dict, out: Path) -> Path:
     """Write out/report.md, out/report.html (self-contained) and out/effects.png; returns report.md."""
@@ -242,7 +254,8 @@ def write_replication_report(analysis: dict, out: Path) -> Path:
                         f"p, and a percentile bootstrap 95% CI of mean d ({analysis['n_boot']} resamples of base "
                         f"seeds). var_between: variance of d over base seeds; var_within: mean sampling variance "
                         f"of d from the Cooperator seeds; tau²: max(0, var_between - var_within), the variance of "
-                        f"the true effect across upstream draws."),
+                        f"the true effect across upstream draws. MDE: the smallest true mean d the paired t-test "
+                        f"detects with power 0.8, given these base seeds and the observed SD of d."),
               Figure("d per base seed (± 1.96 SE from its Cooperator seeds) and mean d with its bootstrap 95% CI",
                      effects_figure(analysis, out / "effects.png"))]
     for partner, rows in analysis["partners"].items():
@@ -268,9 +281,9 @@ def _summary_table(rows: list[dict]) -> Table:
         cells.append([Cell(_hypothesis(r)), Cell(str(r["n_base_seeds"])), Cell(_num(r["mean_d"], "+.1f")), Cell(ci),
                       Cell(_num(r["p_t"], ".3g")), Cell(_num(r["p_holm"], ".3g")), Cell(_num(r["p_wilcoxon"], ".3g")),
                       Cell(_num(r["var_between"], ".1f")), Cell(_num(r["var_within"], ".1f")),
-                      Cell(_num(r["tau2"], ".1f")), Cell(verdict, r["significant"])])
+                      Cell(_num(r["tau2"], ".1f")), Cell(_num(r["mde_80"], ".1f")), Cell(verdict, r["significant"])])
     return Table(["hypothesis", "base seeds", "mean d", "95% CI", "p (paired t)", "p (Holm)", "p (Wilcoxon)",
-                  "var_between", "var_within", "tau²", "significant"], cells)
+                  "var_between", "var_within", "tau²", "MDE (power 0.8)", "significant"], cells)
 
 
 def _arms_table(rows: list[dict]) -> Table:
