@@ -100,7 +100,7 @@ def run_replication(cfg: ReplicationConfig, out: Path, resume: bool = False, con
             for run in runs:
                 console.print(f"[bold]base seed {run[0].seed}[/] ({len(documents) + 1} of {len(runs)})")
                 documents += run_experiments([run], resume=resume, console=console, executor=executor)
-                if len(documents) > 1:  # the analysis so far, readable while the next base seed trains
+                if 1 < len(documents) < len(runs):  # the analysis so far, readable while the next one trains
                     write_replication(cfg, documents, out)
         else:
             documents = run_experiments(runs, resume=resume, console=console, executor=executor)
