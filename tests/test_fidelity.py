@@ -67,7 +67,7 @@ def test_a_base_seed_redraws_the_upstream_stages_and_keeps_the_human_proxy(tmp_p
     assert stage_seed(0, "population-fcp") == stage_seed(0, "population-fcp")  # a pure function
 
 
-@pytest.mark.parametrize("preset", ["quick", "paper"])
+@pytest.mark.parametrize("preset", ["quick", "cpu", "paper"])
 def test_the_shaping_horizon_is_a_share_of_the_budget(preset):
     for make in (cooperator_config, selfplay_config, comedi_config):
         default = make(preset)
@@ -96,6 +96,23 @@ def test_the_paper_preset_uses_the_official_ppo_settings():
             (1, False, "huber", True, 10.0)
     assert not cooperator_config("paper").random_start  # the official Cooperator starts from fixed cells
     assert selfplay_config("paper").random_start        # its self-play agents use random starts
+
+
+def test_the_cpu_preset_is_quick_with_the_papers_population_and_a_recurrent_cooperator(tmp_path):
+    from gamma_coop.presets import CPU_COOPERATOR_STEPS, population_sizes, vae_config
+    cpu, quick = cooperator_config("cpu"), cooperator_config("quick")
+    assert cpu.net.gru == 64 and quick.net.gru == 0 and cpu.chunk_len == 16
+    assert dataclasses.replace(cpu.net, gru=0) == quick.net  # the quick MLP, with memory after it
+    assert cpu.total_steps == CPU_COOPERATOR_STEPS and cpu.shaping_horizon == CPU_COOPERATOR_STEPS // 2
+    assert (population_sizes("cpu")["fcp_seeds"], population_sizes("cpu")["heldout"]) == (10, 2)  # 8 train
+    assert selfplay_config("cpu") == selfplay_config("quick") and vae_config("cpu") == vae_config("quick")
+    cfg = RunConfig.for_preset("cpu", layout="cramped_room", methods=("FCP", "FCP+GAMMA"))
+    recorder = _Recorder()
+    _submit(cfg, Stages(tmp_path, False, Console(quiet=True), recorder))
+    (coop,) = [t for t in recorder.tasks if "cooperator-fcp-gamma" in t.label]
+    assert coop.config["job"]["ppo"]["net"]["gru"] == 64
+    (population,) = [t for t in recorder.tasks if "population-fcp" in t.label]
+    assert (population.config["runs"], population.config["heldout"]) == (10, 2)
 
 
 def test_a_partners_evaluation_does_not_depend_on_the_other_partners():

@@ -1,5 +1,6 @@
-"""Every named configuration, in one place. "quick" fits a 2-core laptop in minutes; "paper" is the paper's
-appendix. Library code takes configurations as arguments; the CLI and `gamma run` resolve a preset name here.
+"""Every named configuration, in one place. "quick" fits a 2-core laptop in minutes; "cpu" is the quick preset at
+the paper's population size with a recurrent Cooperator, for replicated experiments on a CPU (hours); "paper" is the
+paper's appendix. Library code takes configurations as arguments; the CLI and `gamma run` resolve a preset name here.
 
 Quick self-play: separate 64-64 tanh MLPs (actor, critic) on the 96 featurized values, 32 envs x 128 steps per
 update, lr 2e-3. On cramped_room that reaches a mean sparse return of 200 in ~0.4M env steps, about twice as
@@ -13,6 +14,9 @@ population members are feed-forward (the official code's self-play agents use a 
 VAE: quick = MLP torso (on the encoding the layout's quick policies read), 128-unit GRU (64 in `gamma run`),
 latent 16, 40 epochs (24 in `gamma run`);
 paper = the appendix's CNN [32, 64, 32] + 3 x 256 + GRU 256, latent 16, 500 epochs, lr 5e-4.
+CPU: quick everywhere except the FCP / MEP / CoMeDi populations (10 runs, 2 of them held out: the paper's 8
+training members) and the Cooperator: the quick MLP with a 64-unit GRU after it, BPTT chunks of 16 steps, 2
+Cooperator seeds per base seed (the base seed is the unit of replication: results/replicated/PLAN.md).
 Population sizes and `gamma run`'s sizes (datasets, epochs, evaluation episodes) are at the end.
 """
 
@@ -27,7 +31,8 @@ from gamma_coop.nets.policy import NetConfig
 from gamma_coop.nets.vae import VAEConfig
 from gamma_coop.rl.ppo import PPOConfig
 
-PRESETS = ("quick", "paper")
+PRESETS = ("quick", "cpu", "paper")
+QUICK_BASED = ("quick", "cpu")  # the presets whose self-play, VAE and shaping are the quick ones
 
 QUICK_NET = NetConfig(torso="mlp", obs="featurized", hidden=(64, 64), activation="tanh")
 LOSSLESS_LAYOUTS = ("forced_coordination", "counter_circuit_o_1order")
@@ -37,6 +42,12 @@ PAPER_NET = NetConfig(torso="cnn", obs="lossless", hidden=(64,), channels=(32, 6
 def check_preset(preset: str) -> None:
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+
+
+def _base(preset: str) -> str:
+    """The preset whose self-play, VAE and shaping `preset` uses."""
+    check_preset(preset)
+    return "quick" if preset in QUICK_BASED else preset
 
 
 def quick_net(layout: str = "cramped_room") -> NetConfig:
@@ -50,7 +61,8 @@ OFFICIAL_PPO = dict(minibatches=1, anneal_lr=False, value_loss="huber", huber_de
 
 # The share of a run's env steps over which the shaped reward is annealed to 0, so that a run given another budget
 # (--population-steps, --cooperator-steps, --steps) anneals over the same share of it.
-SHAPING_FRACTIONS = {"quick": dict(selfplay=2 / 3, cooperator=0.5), "paper": dict(selfplay=0.5, cooperator=1.0)}
+SHAPING_FRACTIONS = {"quick": dict(selfplay=2 / 3, cooperator=0.5), "cpu": dict(selfplay=2 / 3, cooperator=0.5),
+                     "paper": dict(selfplay=0.5, cooperator=1.0)}
 
 
 def with_budget(cfg: PPOConfig, total_steps: Optional[int], shaping_fraction: float) -> PPOConfig:
@@ -64,7 +76,7 @@ def selfplay_config(preset: str = "quick", layout: str = "cramped_room",
                     total_steps: Optional[int] = None) -> PPOConfig:
     """Self-play PPO (self-play, FCP and MEP members); total_steps per run replaces the preset's, and the shaping
     horizon scales with it. paper: the official settings with random start cells, as its self-play agents."""
-    check_preset(preset)
+    preset = _base(preset)
     if preset == "quick":
         cfg = PPOConfig(num_envs=32, num_steps=128, total_steps=1_500_000, epochs=4, minibatches=4, lr=2e-3,
                         updates_per_call=10, net=quick_net(layout))
@@ -78,7 +90,7 @@ def comedi_config(preset: str = "quick", layout: str = "cramped_room", total_ste
     """CoMeDi's PPO, per convention: the self-play one with twice its budget unless total_steps is given."""
     cfg = selfplay_config(preset, layout)
     return with_budget(cfg, total_steps if total_steps is not None else 2 * cfg.total_steps,
-                       SHAPING_FRACTIONS[preset]["selfplay"])
+                       SHAPING_FRACTIONS[_base(preset)]["selfplay"])
 
 
 def paper_cooperator_config(total_steps: Optional[int] = None) -> PPOConfig:
@@ -93,20 +105,29 @@ def cooperator_config(preset: str = "quick", layout: str = "cramped_room",
                       total_steps: Optional[int] = None) -> PPOConfig:
     """Cooperator PPO for total_steps (None: the preset's), the shaping horizon scaled with it. quick: the quick
     self-play network and batch, 1M env steps, shaping over the first half (a fixed partner pool is an easier,
-    less shifting target than self-play); paper: the appendix's."""
+    less shifting target than self-play); cpu: the quick one with a GRU of 64 after the MLP (a Cooperator with
+    memory can infer which partner it has), CPU_COOPERATOR_STEPS by default; paper: the appendix's."""
     check_preset(preset)
-    if preset == "quick":
-        return with_budget(selfplay_config("quick", layout), total_steps if total_steps is not None else 1_000_000,
-                           SHAPING_FRACTIONS["quick"]["cooperator"])
-    return paper_cooperator_config(total_steps)
+    if preset == "paper":
+        return paper_cooperator_config(total_steps)
+    quick = selfplay_config("quick", layout)
+    if preset == "cpu":
+        quick = dataclasses.replace(quick, net=dataclasses.replace(quick.net, gru=64), chunk_len=16)
+    default = CPU_COOPERATOR_STEPS if preset == "cpu" else 1_000_000
+    return with_budget(quick, total_steps if total_steps is not None else default,
+                       SHAPING_FRACTIONS[preset]["cooperator"])
+
+
+# Provisional: results/replicated/PLAN.md chooses stage 2's budget from FCP's curve on a base seed of its own (the
+# last fifth of training gains under 5% with bc_test) and passes it as --cooperator-steps.
+CPU_COOPERATOR_STEPS = 3_000_000
 
 
 def vae_config(preset: str = "quick", layout: str = "cramped_room", width: Optional[int] = None,
                **overrides) -> VAETrainConfig:
     """The VAE's network and training; `width` narrows the quick network (dense and GRU width, the
     conditioning half of it), overrides set any other field (None: the preset's)."""
-    check_preset(preset)
-    if preset == "quick":
+    if _base(preset) == "quick":
         cfg = dict(net=VAEConfig(torso="mlp", obs=quick_net(layout).obs, hidden=(128,), cond=64, gru=128, latent=16),
                    epochs=40, lr=1e-3)
     else:
@@ -124,6 +145,7 @@ MEP_ENTROPY_ALPHA = 0.01  # MEP's population-entropy bonus weight (the paper's)
 # MEP members, CoMeDi conventions); FCP and MEP keep init / mid / final checkpoints of every training run.
 POPULATION_SIZES = {
     "quick": dict(fcp_seeds=4, heldout=1, mep_members=4, mep_heldout=1, comedi_conventions=4, comedi_heldout=1),
+    "cpu": dict(fcp_seeds=10, heldout=2, mep_members=10, mep_heldout=2, comedi_conventions=10, comedi_heldout=2),
     "paper": dict(fcp_seeds=10, heldout=2, mep_members=10, mep_heldout=2, comedi_conventions=10, comedi_heldout=2),
 }
 
@@ -145,6 +167,8 @@ def kl_target(layout: str, population: str) -> float:
 RUN_SIZES = {
     "quick": dict(seeds=3, population_steps=1_000_000, dataset_episodes=2000, vae_epochs=24, vae_width=64,
                   vae_schedule="band", finetune_epochs=15, eval_episodes=48, curve_points=6),
+    "cpu": dict(seeds=2, population_steps=1_000_000, dataset_episodes=2000, vae_epochs=24, vae_width=64,
+                vae_schedule="band", finetune_epochs=15, eval_episodes=48, curve_points=10),
     "paper": dict(seeds=5, population_steps=None, dataset_episodes=100_000, vae_epochs=None, vae_width=None,
                   vae_schedule="official", finetune_epochs=30, eval_episodes=100, curve_points=20),
 }
