@@ -10,6 +10,8 @@ second, the best of `repeats` timed runs of `calls` steps. Beside it, in the sam
   counts a scan's body once, not once per step); and the GFLOP/s that the measured throughput attains;
 * the anchor, this CPU's reach: the GFLOP/s of a large float32 matmul ([2048, 1024] x [1024, 1024]), the best
   case for the same hardware, so `attained / reach` is the share of the machine the step uses;
+* the minor page faults per step (memory the kernel maps in again on every call: gamma_coop.allocator keeps
+  XLA's per-call blocks mapped; GAMMA_SYSTEM_MALLOC=1 times the same step without it);
 * the same network run the straightforward way, every layer of a step inside the time scan (what the VAE did
   before the per-step layers were hoisted out of it), and the window source replaying every window from its
   trajectory's start instead of gathering cached observations.
@@ -18,6 +20,7 @@ second, the best of `repeats` timed runs of `calls` steps. Beside it, in the sam
 from __future__ import annotations
 
 import dataclasses
+import resource
 import time
 
 import jax
@@ -43,15 +46,16 @@ class VAERecord:
     mflop_per_player_step: float
     gflops: float                # attained
     compile_s: float             # the first call: compiling it, and (replayed windows) the replay
+    faults_per_step: float       # minor page faults per timed call
 
 
 def matmul_reach(repeats: int = 5) -> VAERecord:
     a = jax.random.normal(jax.random.PRNGKey(0), (2048, 1024))
     b = jax.random.normal(jax.random.PRNGKey(1), (1024, 1024))
     f = jax.jit(lambda a, b: a @ b)
-    seconds, compile_s = _best_time(lambda: f(a, b), repeats, calls=10)
+    seconds, compile_s, faults = _best_time(lambda: f(a, b), repeats, calls=10)
     return VAERecord("-", "-", "matmul reach", 2048, float("nan"), float("nan"), 2 * 2048 * 1024 * 1024 / seconds / 1e9,
-                     compile_s)
+                     compile_s, faults)
 
 
 def training_flops(net, obs_shape) -> float:
@@ -73,19 +77,20 @@ def training_flops(net, obs_shape) -> float:
     return 3 * 2 * (encoder + decoder)
 
 
-def _best_time(run, repeats: int, calls: int) -> tuple[float, float]:
-    """(best seconds per call over `repeats` runs of `calls` calls, seconds of the first call)."""
+def _best_time(run, repeats: int, calls: int) -> tuple[float, float, float]:
+    """(best seconds per call over `repeats` runs of `calls` calls, seconds of the first call, minor page faults
+    per timed call)."""
     t0 = time.perf_counter()
     jax.block_until_ready(run())
     compile_s = time.perf_counter() - t0
-    best = float("inf")
+    best, faults = float("inf"), resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     for _ in range(repeats):
         t0 = time.perf_counter()
         for _ in range(calls):
             out = run()
         jax.block_until_ready(out)
         best = min(best, (time.perf_counter() - t0) / calls)
-    return best, compile_s
+    return best, compile_s, (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / (repeats * calls)
 
 
 def random_play(layout: str, episodes: int = 32, seed: int = 0):
@@ -156,7 +161,8 @@ def bench_vae(preset: str, cfg, layout: str, seqs, variants=("hoisted", "per-ste
             run = lambda step=step, replay=replay: step(state, replay(windows), key, beta)  # noqa: E731
         else:
             run = lambda step=step: step(state, batch, key, beta)  # noqa: E731
-        seconds, compile_s = _best_time(run, repeats, calls)
+        seconds, compile_s, faults = _best_time(run, repeats, calls)
         rate = cfg.batch * cfg.chunk / seconds
-        out.append(VAERecord(preset, layout, variant, cfg.batch, rate, flops / 1e6, flops * rate / 1e9, compile_s))
+        out.append(VAERecord(preset, layout, variant, cfg.batch, rate, flops / 1e6, flops * rate / 1e9, compile_s,
+                             faults))
     return out

@@ -193,8 +193,10 @@ def bench_vae_cmd(layout: str = typer.Option("cramped_room", help="layout"),
     a large matmul on the same CPU, and beside the per-step-scan network and replayed windows."""
     import jax
 
+    from gamma_coop.allocator import keep_freed_memory
     from gamma_coop.benchmarks.vae_speed import bench_vae, matmul_reach, random_play
     from gamma_coop.presets import PRESETS, run_sizes, vae_config
+    kept = keep_freed_memory()  # applied at import already; says whether it is on
     preset_list = [s for s in presets.split(",") if s]
     if set(preset_list) - set(PRESETS):
         fail(f"--presets from {', '.join(PRESETS)}")
@@ -213,12 +215,13 @@ def bench_vae_cmd(layout: str = typer.Option("cramped_room", help="layout"),
             update(f"{preset}: {records[-3].player_steps_per_s:,.0f} player-steps/s")
     reach = records[0].gflops
     table = Table("VAE", "variant", "batch x chunk", "player-steps/s", "MFLOP / player-step", "GFLOP/s",
-                  "share of the matmul reach", "one epoch of gamma run's data", "compile s",
-                  title=f"VAE training on {layout} ({jax.default_backend()}); matmul reach {reach:.0f} GFLOP/s")
+                  "share of the matmul reach", "one epoch of gamma run's data", "compile s", "page faults / step",
+                  title=f"VAE training on {layout} ({jax.default_backend()}); matmul reach {reach:.0f} GFLOP/s; "
+                        f"freed memory kept: {'yes' if kept else 'no (GAMMA_SYSTEM_MALLOC)'}")
     for r in records[1:]:
         epoch = epoch_steps[r.preset] / r.player_steps_per_s
         table.add_row(r.preset, r.variant, f"{r.batch} x 100", f"{r.player_steps_per_s:,.0f}",
                       f"{r.mflop_per_player_step:.2f}", f"{r.gflops:.1f}", f"{r.gflops / reach:.0%}",
-                      f"{epoch:,.0f} s", f"{r.compile_s:.1f}")
+                      f"{epoch:,.0f} s", f"{r.compile_s:.1f}", f"{r.faults_per_step:,.0f}")
     console.print(table)
     write_json(json_out, [dataclasses.asdict(r) for r in records])
