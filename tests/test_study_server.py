@@ -192,10 +192,41 @@ def test_a_socket_that_was_looking_up_its_session_while_another_flooded_is_refus
                     flooder.send_text('{"type": "action", "action": 1}')
                 while True:
                     flooder.receive_json()
-            assert closed.value.code == 4429
+            assert closed.value.code == 4430                # slow down: the page retries later
         go_on.set()
         thread.join(30)
-    assert late["outcome"] == ("refused", 4429)
+    assert late["outcome"] == ("refused", 4430)
+
+
+def test_a_flooded_page_is_taken_back_before_its_round_is_abandoned(tmp_path):
+    """A flood closes the socket with 4430 (slow down); the session may reconnect after half the abandon limit, and
+    the round it was playing goes on (it was not abandoned and does not start again)."""
+    from starlette.websockets import WebSocketDisconnect
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_messages_per_s=5, abandon_after_s=4.0)
+    data.pop("practice")  # the first game is then a 20-s round, which outlasts the flood
+    runtime = make_runtime(data, tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        token = _join(client)
+        for answers in ({"agree": True}, {}):
+            assert submit(client, token, answers).status_code == 200
+        with client.websocket_connect(f"/ws/{token}") as flooder:
+            assert flooder.receive_json()["type"] == "start"
+            with pytest.raises(WebSocketDisconnect) as closed:
+                for _ in range(1_000):  # past FLOOD_MESSAGES refused in a row
+                    flooder.send_text('{"type": "action", "action": 1}')
+                while True:
+                    flooder.receive_json()
+            assert closed.value.code == 4430
+        flooded_at = time.monotonic()
+        with pytest.raises(WebSocketDisconnect) as early:  # still cooling down
+            with client.websocket_connect(f"/ws/{token}") as ws:
+                ws.receive_json()
+        assert early.value.code == 4430
+        time.sleep(max(0.0, flooded_at + 2.0 + 0.2 - time.monotonic()))  # past the cool-down: 0.5 x 4 s
+        with client.websocket_connect(f"/ws/{token}") as ws:
+            start = ws.receive_json()
+        assert start["type"] == "start" and start["state"]["t"] > 0  # the same round, going on
+        assert len(database_rows(runtime.config.database_url)["games"]) == 1  # not a second start of it
 
 
 def _human_pair_data(tmp_path, **study):
@@ -345,6 +376,28 @@ def test_one_participant_per_panel_id_even_when_joins_race(client):
     assert _join(client, "panel-43") != again
     # an id with a trailing newline is not the same id, nor a valid one
     assert client.get("/join", params={"pid": "panel-42\n"}, follow_redirects=False).status_code == 422
+
+
+def test_concurrent_submits_of_one_page_store_it_once_and_refuse_the_rest(client):
+    token = _join(client, "racer")
+    codes = []
+
+    def consent():
+        codes.append(submit(client, token, {"agree": True}).status_code)
+
+    for _ in range(3):  # a race is not lost every time: three rounds of ten, each a fresh page
+        page = client.get(f"/api/s/{token}").json()
+        threads = [threading.Thread(target=consent if page["kind"] == "consent" else
+                                    lambda: codes.append(submit(client, token, {}).status_code)) for _ in range(10)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join(30)
+        if page["kind"] != "consent":
+            break
+    assert codes.count(200) >= 1 and set(codes) <= {200, 409}, codes  # never a 500
+    rows = database_rows(client.runtime.config.database_url)["answers"]
+    assert len([r for r in rows if r.kind == "consent"]) == 1
 
 
 def test_the_export_leaves_no_temporary_folder_and_a_last_game_finishes_the_participant(tmp_path):

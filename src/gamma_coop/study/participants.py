@@ -119,7 +119,15 @@ class Participants:
         return page
 
     def submit(self, token: str, csrf: Optional[str], index: int, answers: dict) -> dict:
-        """Store the answers of page `index` (which must be the current one, a form) and move on: the next page."""
+        """Store the answers of page `index` (which must be the current one, a form) and move on: the next page.
+        Of concurrent submits of one page, one is stored; the others are stale (SQLite's FOR UPDATE does not lock,
+        so they can pass the step check together: the answers' unique key refuses the second to commit)."""
+        try:
+            return self._submit(token, csrf, index, answers)
+        except IntegrityError:
+            raise StaleSubmission() from None
+
+    def _submit(self, token: str, csrf: Optional[str], index: int, answers: dict) -> dict:
         with self.db.session.begin() as s:
             p = s.scalar(select(Participant).where(Participant.token == token).with_for_update())
             if p is None:

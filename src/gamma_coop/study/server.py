@@ -47,8 +47,11 @@ MAX_BODY_BYTES = 64 * 1024
 CONTENT_SECURITY_POLICY = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
                            "connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
 FLOOD_MESSAGES = 200    # messages refused in a row by the rate limit, after which a socket is closed
-FLOOD_COOLDOWN_S = 10.0  # ... and its session may not open another one for this long (no reconnect storm)
-COOLING_DOWN = "too many messages; wait before reconnecting"
+FLOOD_COOLDOWN_SHARE = 0.5  # ... and its session may not open another one for this share of the abandon limit
+#                             (no reconnect storm, and the page is back before its round is abandoned)
+SLOW_DOWN = 4430        # the close code of a flood and of a reconnect while cooling down: the page retries later
+REFUSED = 4429          # too many sockets for the session: the page does not retry
+COOLING_DOWN = "too many messages; reconnecting shortly"
 STATIC = resources.files("gamma_coop.study") / "static"
 
 
@@ -184,7 +187,7 @@ def create_app(runtime: Runtime) -> FastAPI:
     @app.websocket("/ws/{token}")
     async def game_socket(ws: WebSocket, token: str):
         if cooling_down(token):  # refused before any other work
-            await ws.close(code=4429, reason=COOLING_DOWN)
+            await ws.close(code=SLOW_DOWN, reason=COOLING_DOWN)
             return
         participant = await asyncio.to_thread(participants.get, token)
         if participant is None:
@@ -193,10 +196,11 @@ def create_app(runtime: Runtime) -> FastAPI:
         study = runtime.config.study
         # asked again, with no await until the count goes up: another socket of this session may have been closed
         # for flooding during the lookup, freeing its place
-        refusal = (COOLING_DOWN if cooling_down(token) else "too many connections for this session"
-                   if sockets[participant.id] >= study.max_sockets_per_session else None)
-        if refusal:
-            await ws.close(code=4429, reason=refusal)
+        if cooling_down(token):
+            await ws.close(code=SLOW_DOWN, reason=COOLING_DOWN)
+            return
+        if sockets[participant.id] >= study.max_sockets_per_session:
+            await ws.close(code=REFUSED, reason="too many connections for this session")
             return
         sockets[participant.id] += 1
         try:
@@ -225,8 +229,8 @@ def create_app(runtime: Runtime) -> FastAPI:
                         now = time.monotonic()
                         for expired in [t for t, until in flooded_until.items() if until < now]:
                             del flooded_until[expired]
-                        flooded_until[token] = now + FLOOD_COOLDOWN_S
-                        await ws.close(code=4429, reason="too many messages")
+                        flooded_until[token] = now + FLOOD_COOLDOWN_SHARE * runtime.config.study.abandon_after_s
+                        await ws.close(code=SLOW_DOWN, reason=COOLING_DOWN)
                         break
                     if refused_in_a_row == 1:  # told once per burst, not once per message
                         games.reject(live, outbox, "too many messages")

@@ -122,7 +122,9 @@ function renderGame(header) {
 
 // A dropped connection (a network blip, a server restart) is retried with back-off while the participant is told
 // what is happening; the server puts the reconnected page back into its game (or, when the round was lost, starts
-// it again, which the page says). Codes 4403 / 4429: the server refused this session or socket; no retry.
+// it again, which the page says). Codes 4403 / 4429: the server refused this session or socket; no retry. Code
+// 4430: too many messages; the server takes this session back after a cool-down shorter than its abandon limit,
+// which the back-off below reaches in time.
 const RETRY_DELAYS_MS = [250, 500, 1000, 2000, 4000];
 const GIVE_UP_AFTER_MS = 120000;
 
@@ -199,8 +201,8 @@ function playGame(canvas, status, scoreEl, timeEl) {
       return;
     }
     const delay = RETRY_DELAYS_MS[Math.min(retries++, RETRY_DELAYS_MS.length - 1)];
-    status.textContent = `Connection lost: reconnecting in ${(delay / 1000).toFixed(1)} s… ` +
-      "(while you are away your chef stands still)";
+    status.textContent = (event.code === 4430 ? "Too many key presses: " : "Connection lost: ") +
+      `reconnecting in ${(delay / 1000).toFixed(1)} s… (while you are away your chef stands still)`;
     setTimeout(connect, delay);
   };
   function connect() {
