@@ -1,20 +1,22 @@
 """Training learns: quick-preset self-play on cramped_room reaches a mean sparse return of 150 within 600k env
-steps, and a Cooperator trained with that (fixed, competent) agent scores at least 20 more with it than an
-untrained one. Both fail for a policy that does not learn (e.g. a learning rate of 0)."""
+steps, and a Cooperator trained beside a partner that does nothing learns to cook alone (untrained ~0, trained
+20+ in every seed). Both fail for a policy that does not learn (e.g. a learning rate of 0)."""
 
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gamma_coop.cooperator.train import CooperatorJob, train_cooperator
 from gamma_coop.overcooked import Overcooked
+from gamma_coop.overcooked.state import STAY
+from gamma_coop.partners import constant_partner, policy_partner
 from gamma_coop.partners.rollout import Agent, evaluate_pair
 from gamma_coop.populations.selfplay import PopulationJob, train_population
 from gamma_coop.presets import cooperator_config, selfplay_config
-from gamma_coop.rl.loop import load_snapshot
-from gamma_coop.sources import PartnerSource, population_partner
+from gamma_coop.rl.loop import init_runs
+from gamma_coop.rl.ppo import EnvKind, Scenario, make_trainer
 
 pytestmark = pytest.mark.slow
 EPISODES = 16
@@ -34,17 +36,27 @@ def test_quick_self_play_reaches_150(selfplay):
     assert evaluate_pair(env, member, member, EPISODES, jax.random.PRNGKey(1)).mean >= 150
 
 
-def test_a_cooperator_learns_to_play_with_a_fixed_partner(selfplay, tmp_path):
-    ppo = dataclasses.replace(cooperator_config("quick", "cramped_room"), total_steps=300_000, shaping_horizon=150_000)
-    job = CooperatorJob("coop", "cramped_room", PartnerSource("population", str(selfplay.path)), ppo, snapshots=2)
-    coop, result = train_cooperator(job, tmp_path / "coop")
-    env = Overcooked("cramped_room")
-    partner = Agent(*selfplay.partner())
-    initial = load_snapshot(result.snapshots[0], coop.params)[0]  # the first snapshot: the initial params
-    before = Agent(*population_partner(coop, "all", params=initial))
-    after = Agent(*population_partner(coop))
-    untrained = evaluate_pair(env, before, partner, EPISODES, jax.random.PRNGKey(2)).mean
-    trained = evaluate_pair(env, after, partner, EPISODES, jax.random.PRNGKey(2)).mean
-    # measured on this machine: 104.4 -> 149.4 as the suite compiles (103.8 -> 139.4 optimised); self-play 229.4
-    assert trained >= untrained + 20, (untrained, trained)
-    assert np.isfinite(result.history[-1][0]["explained_variance"])
+def test_a_cooperator_learns_to_cook_beside_a_partner_that_does_nothing():
+    """With a partner that only stays, every soup is the Cooperator's own, so an untrained one scores ~0 (a
+    competent partner scores 100+ beside an untrained Cooperator, which left the old margin inside the spread
+    between machines). Measured on the 2-core machine it was written on, seeds 0-2 in one vmapped run, 300k steps:
+    untrained 0.6 / 0.6 / 0.6, trained 44.4 / 43.8 / 53.8 (16 episodes per seat). The bounds sit far outside that
+    spread: untrained under 5 (two soups in 32 episodes), trained at least 20 in every seed."""
+    seeds, steps = 3, 300_000
+    cfg = dataclasses.replace(cooperator_config("quick", "cramped_room"), total_steps=steps, shaping_horizon=steps // 2)
+    env = Overcooked("cramped_room", horizon=cfg.horizon)
+    stay, stay_params = constant_partner(STAY), jnp.zeros((1, 1))
+    trainer = make_trainer(cfg, env, Scenario((EnvKind("cooperator", partner=True),)), stay)
+    runner = init_runs(trainer, jax.random.split(jax.random.PRNGKey(0), seeds), stay_params)
+    initial = runner.params
+    train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))
+    for _ in range(steps // (cfg.steps_per_update * cfg.updates_per_call)):
+        runner, metrics = train(runner, stay_params, None)
+    cooperators, partner = policy_partner(cfg.net, seeds), Agent(stay, stay_params)
+
+    def returns(params):
+        return [evaluate_pair(env, Agent(cooperators, params), partner, EPISODES, jax.random.PRNGKey(2), id_a=m).mean
+                for m in range(seeds)]
+    untrained, trained = returns(initial), returns(runner.params)
+    assert max(untrained) < 5 and min(trained) >= 20, (untrained, trained)
+    assert np.isfinite(np.asarray(metrics["explained_variance"])).all()
