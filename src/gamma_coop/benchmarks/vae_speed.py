@@ -10,8 +10,8 @@ second, the best of `repeats` timed runs of `calls` steps. Beside it, in the sam
   counts a scan's body once, not once per step); and the GFLOP/s that the measured throughput attains;
 * the anchor, this CPU's reach: the GFLOP/s of a large float32 matmul ([2048, 1024] x [1024, 1024]), the best
   case for the same hardware, so `attained / reach` is the share of the machine the step uses;
-* the minor page faults per step (memory the kernel maps in again on every call: gamma_coop.allocator keeps
-  XLA's per-call blocks mapped; GAMMA_SYSTEM_MALLOC=1 times the same step without it);
+* the minor page faults per step: glibc returns XLA's per-call blocks (tens of MB) to the kernel on free, so
+  every call maps them in again (docs/profile.md);
 * the same network run the straightforward way, every layer of a step inside the time scan (what the VAE did
   before the per-step layers were hoisted out of it), and the window source replaying every window from its
   trajectory's start instead of gathering cached observations.

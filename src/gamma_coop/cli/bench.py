@@ -148,7 +148,8 @@ def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
 
 @app.command("cooperator")
 def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
-                     presets: str = typer.Option("quick,paper", help="networks to time: quick, paper"),
+                     presets: str = typer.Option("quick,paper", help="networks to time: quick, cpu (quick with a "
+                                                                    "GRU 64), paper"),
                      partners: str = typer.Option("self-play,population,vae", help="partner kinds to time"),
                      paper_envs: Optional[int] = typer.Option(None, min=1, help="envs for the paper network",
                                                               show_default="4 on a CPU, the paper's 200 on a GPU"),
@@ -165,14 +166,14 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
         fail(f"--presets from {', '.join(PRESETS)}; --partners from {', '.join(PARTNERS)}")
     game(layout, None)
     backend = jax.default_backend()
-    envs = {"quick": None, "paper": paper_envs or (4 if backend == "cpu" else 200)}
+    envs = {"paper": paper_envs or (4 if backend == "cpu" else 200)}  # others: the preset's own
     records = []
     from gamma_coop.progress import track
     runs = len(preset_list) * len(partner_list)
     with track("cooperator training speed", runs, "runs", console=err_console) as update:
         for preset in preset_list:
             for partner in partner_list:
-                records.append(time_cooperator(preset, partner, layout, envs[preset], calls))
+                records.append(time_cooperator(preset, partner, layout, envs.get(preset), calls))
                 update(f"{preset} / {partner}: {records[-1].steps_per_s:,.0f} steps/s")
     table = Table("network", "partner", "envs x steps", "training steps/s", "env alone steps/s", "training / env",
                   "compile s", title=f"Cooperator training on {layout} ({backend}; {calls} timed updates each)")
@@ -193,10 +194,8 @@ def bench_vae_cmd(layout: str = typer.Option("cramped_room", help="layout"),
     a large matmul on the same CPU, and beside the per-step-scan network and replayed windows."""
     import jax
 
-    from gamma_coop.allocator import keep_freed_memory
     from gamma_coop.benchmarks.vae_speed import bench_vae, matmul_reach, random_play
     from gamma_coop.presets import PRESETS, run_sizes, vae_config
-    kept = keep_freed_memory()  # applied at import already; says whether it is on
     preset_list = [s for s in presets.split(",") if s]
     if set(preset_list) - set(PRESETS):
         fail(f"--presets from {', '.join(PRESETS)}")
@@ -216,8 +215,7 @@ def bench_vae_cmd(layout: str = typer.Option("cramped_room", help="layout"),
     reach = records[0].gflops
     table = Table("VAE", "variant", "batch x chunk", "player-steps/s", "MFLOP / player-step", "GFLOP/s",
                   "share of the matmul reach", "one epoch of gamma run's data", "compile s", "page faults / step",
-                  title=f"VAE training on {layout} ({jax.default_backend()}); matmul reach {reach:.0f} GFLOP/s; "
-                        f"freed memory kept: {'yes' if kept else 'no (GAMMA_SYSTEM_MALLOC)'}")
+                  title=f"VAE training on {layout} ({jax.default_backend()}); matmul reach {reach:.0f} GFLOP/s")
     for r in records[1:]:
         epoch = epoch_steps[r.preset] / r.player_steps_per_s
         table.add_row(r.preset, r.variant, f"{r.batch} x 100", f"{r.player_steps_per_s:,.0f}",
