@@ -10,15 +10,17 @@ from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import random_partner
 from gamma_coop.populations.comedi import ComediJob
 from gamma_coop.rl.ppo import PPOConfig, Scenario, make_trainer
+from gamma_coop.sources import PartnerSource
 
 CFG = PPOConfig(num_envs=24, num_steps=100, horizon=100, total_steps=4800, epochs=1, minibatches=2,
                 updates_per_call=1, shaping_horizon=4800, net=NetConfig(obs="featurized", hidden=(8,)))
 
 
-def _rollouts(scenario: Scenario, partner=None, calls: int = 2):
+def _rollouts(scenario: Scenario, partner=None, calls: int = 2, partner_params=None):
     """The Transitions of `calls` consecutive rollouts, each followed by the update train makes."""
     trainer = make_trainer(CFG, Overcooked("cramped_room"), scenario, partner)
-    partner_params = jax.numpy.zeros((1, 1)) if partner is not None else None
+    if partner is not None and partner_params is None:
+        partner_params = jax.numpy.zeros((1, 1))
     runner = trainer.init(jax.random.PRNGKey(0), partner_params)
     rollout, train = jax.jit(trainer.rollout), jax.jit(trainer.train)
     out = []
@@ -56,3 +58,19 @@ def test_comedi_kinds_train_on_their_own_rewards_weights_and_heads():
                             traj.sparse[..., None] + w * traj.shaped)
         np.testing.assert_allclose(traj.reward, expected, rtol=1e-5, atol=1e-6)
     assert any((t.shaped[:, kinds == 1] > 0).any() for t in calls)  # cross-play saw shaping it must ignore
+    assert [k.reward_sign for k in job.scenario().kinds] == [1.0, -1.0, 1.0]
+
+
+def test_comedi_cross_play_is_trained_to_lower_the_return_it_earns_with_pi_best():
+    """With a competent pi_best (a zoo agent) soups are delivered in the cross-play envs too, so the sign of what
+    they train on is seen on real rewards (random partners deliver none in a short rollout, which would let a
+    flipped sign pass), and their loss weight is the job's 0.25."""
+    job = ComediJob("cramped_room", CFG)
+    best = PartnerSource.parse("zoo:cramped_room/GAMMA-HA-DFT").load()
+    trainer, calls = _rollouts(job.scenario(), best.partner, partner_params=best.params)
+    cross = job.scenario().env_kinds(CFG.num_envs) == 1
+    sparse = np.concatenate([t.sparse[:, cross] for t in calls])
+    rewards = np.concatenate([t.reward[:, cross] for t in calls])
+    assert (sparse > 0).sum() >= 2  # soups were delivered in cross-play
+    np.testing.assert_allclose(rewards, -sparse[..., None] * np.ones(2), atol=1e-6)
+    assert job.scenario().kinds[1].loss_weight == job.xp_weight == 0.25
