@@ -133,3 +133,36 @@ def test_one_session_flooding_on_many_sockets_does_not_slow_another_game(server)
     assert outcome["closed_by_server"] == 4            # each closed once it kept on past the rate limit
     gaps = sorted(b - a for a, b in zip(arrivals, arrivals[1:]))
     assert len(gaps) > 60 and gaps[int(0.99 * len(gaps))] < 0.2, gaps[-5:]  # 50 ms ticks, p99 under 200 ms
+
+
+def _raw_text_frames(url: str, token: str, payload: bytes, frames: int) -> None:
+    """A websocket handshake by hand, then `frames` masked text frames carrying `payload` (any bytes)."""
+    import base64
+    import os
+    import socket
+    host, port = url.split("//")[1].split(":")
+    with socket.create_connection((host, int(port)), timeout=10) as sock:
+        key = base64.b64encode(os.urandom(16)).decode()
+        sock.sendall((f"GET /ws/{token} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+                      f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+        assert b" 101 " in sock.recv(4096).split(b"\r\n")[0]
+        mask = os.urandom(4)
+        body = bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
+        frame = bytes([0x81, 0x80 | len(payload)]) + mask + body
+        try:
+            for _ in range(frames):
+                sock.sendall(frame)
+            sock.recv(4096)  # the server's close, or nothing
+        except OSError:
+            pass  # closed by the server: what a bad frame should get
+
+
+def test_invalid_utf8_frames_close_the_socket_without_a_traceback(server):
+    token = _at_first_game(server)
+    _raw_text_frames(server.url, token, b'{"type": "action", "action": \xff}', frames=20)
+    time.sleep(1.0)
+    ok = httpx.get(f"{server.url}/api/s/{token}", timeout=10)
+    assert ok.status_code == 200  # the server goes on
+    log = server.log.read_text()
+    assert "Traceback" not in log, log[-2000:]
+    assert "Invalid UTF-8" in log  # one line says what was refused

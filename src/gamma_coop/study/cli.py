@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import gc
+import logging
 import os
 import tempfile
 import time
@@ -80,6 +81,14 @@ def _prepare(runtime) -> None:
                           f"marked incomplete[/]")
 
 
+def _without_client_tracebacks(record: logging.LogRecord) -> bool:
+    """uvicorn logs a client's invalid UTF-8 text frame with its own traceback, then closes the socket with 1007:
+    kept as its one line, so a client cannot write tracebacks into the log."""
+    if record.getMessage().startswith("Invalid UTF-8"):
+        record.exc_info, record.exc_text = None, None
+    return True
+
+
 def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: None) -> None:
     """Run the app until Ctrl-C, printing a status line every `status_every` seconds and a summary at the end."""
     import uvicorn
@@ -93,6 +102,7 @@ def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: 
     # State messages are a few hundred bytes: compressing each for every client costs the loop more than it saves
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=64 * 1024,
                                            ws_ping_interval=20, ws_per_message_deflate=False))
+    logging.getLogger("uvicorn.error").addFilter(_without_client_tracebacks)
     started = time.monotonic()
 
     async def main():
