@@ -15,7 +15,7 @@ def _err(result):
 
 def test_bad_preset_and_layout_are_refused(tmp_path):
     r = runner.invoke(app, ["train", "selfplay", "--preset", "huge", "--out", str(tmp_path / "x")])
-    assert r.exit_code == 2 and "--preset must be one of quick, paper" in _err(r)
+    assert r.exit_code == 2 and "--preset must be one of quick, cpu, paper" in _err(r)
     r = runner.invoke(app, ["train", "fcp", "--layout", "no_such_layout", "--out", str(tmp_path / "x")])
     assert r.exit_code == 2 and "no_such_layout" in _err(r)
     assert not (tmp_path / "x").exists()

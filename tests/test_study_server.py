@@ -202,8 +202,8 @@ def test_a_flooded_page_is_taken_back_before_its_round_is_abandoned(tmp_path):
     """A flood closes the socket with 4430 (slow down); the session may reconnect after half the abandon limit, and
     the round it was playing goes on (it was not abandoned and does not start again)."""
     from starlette.websockets import WebSocketDisconnect
-    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_messages_per_s=5, abandon_after_s=4.0)
-    data.pop("practice")  # the first game is then a 20-s round, which outlasts the flood
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_messages_per_s=5, abandon_after_s=8.0)
+    data.pop("practice")  # the first game is then a 20-s round, which outlasts the flood and the cool-down
     runtime = make_runtime(data, tmp_path)
     with TestClient(create_app(runtime)) as client:
         token = _join(client)
@@ -222,7 +222,7 @@ def test_a_flooded_page_is_taken_back_before_its_round_is_abandoned(tmp_path):
             with client.websocket_connect(f"/ws/{token}") as ws:
                 ws.receive_json()
         assert early.value.code == 4430
-        time.sleep(max(0.0, flooded_at + 2.0 + 0.2 - time.monotonic()))  # past the cool-down: 0.5 x 4 s
+        time.sleep(max(0.0, flooded_at + 4.0 + 0.2 - time.monotonic()))  # past the cool-down: 0.5 x 8 s
         with client.websocket_connect(f"/ws/{token}") as ws:
             start = ws.receive_json()
         assert start["type"] == "start" and start["state"]["t"] > 0  # the same round, going on
