@@ -61,8 +61,7 @@ OFFICIAL_PPO = dict(minibatches=1, anneal_lr=False, value_loss="huber", huber_de
 
 # The share of a run's env steps over which the shaped reward is annealed to 0, so that a run given another budget
 # (--population-steps, --cooperator-steps, --steps) anneals over the same share of it.
-SHAPING_FRACTIONS = {"quick": dict(selfplay=2 / 3, cooperator=0.5), "cpu": dict(selfplay=2 / 3, cooperator=0.5),
-                     "paper": dict(selfplay=0.5, cooperator=1.0)}
+SHAPING_FRACTIONS = {"quick": dict(selfplay=2 / 3, cooperator=0.5), "paper": dict(selfplay=0.5, cooperator=1.0)}
 
 
 def with_budget(cfg: PPOConfig, total_steps: Optional[int], shaping_fraction: float) -> PPOConfig:
@@ -115,7 +114,7 @@ def cooperator_config(preset: str = "quick", layout: str = "cramped_room",
         quick = dataclasses.replace(quick, net=dataclasses.replace(quick.net, gru=64), chunk_len=16)
     default = CPU_COOPERATOR_STEPS if preset == "cpu" else 1_000_000
     return with_budget(quick, total_steps if total_steps is not None else default,
-                       SHAPING_FRACTIONS[preset]["cooperator"])
+                       SHAPING_FRACTIONS[_base(preset)]["cooperator"])
 
 
 # Provisional: results/replicated/PLAN.md chooses stage 2's budget from FCP's curve on a base seed of its own (the
@@ -167,11 +166,12 @@ def kl_target(layout: str, population: str) -> float:
 RUN_SIZES = {
     "quick": dict(seeds=3, population_steps=1_000_000, dataset_episodes=2000, vae_epochs=24, vae_width=64,
                   vae_schedule="band", finetune_epochs=15, eval_episodes=48, curve_points=6),
-    "cpu": dict(seeds=2, population_steps=1_000_000, dataset_episodes=2000, vae_epochs=24, vae_width=64,
-                vae_schedule="band", finetune_epochs=15, eval_episodes=48, curve_points=10),
     "paper": dict(seeds=5, population_steps=None, dataset_episodes=100_000, vae_epochs=None, vae_width=None,
                   vae_schedule="official", finetune_epochs=30, eval_episodes=100, curve_points=20),
 }
+
+
+RUN_SIZES["cpu"] = {**RUN_SIZES["quick"], "seeds": 2, "curve_points": 10}
 
 
 def run_sizes(preset: str) -> dict:
