@@ -28,6 +28,16 @@ def study_data(db_path: Path, tick_ms: int = 20, horizon: int = 15, **study) -> 
             "final": {"questions": ["Which partner did you prefer?"]}}
 
 
+def human_pair_data(tmp_path: Path, **study) -> dict:
+    """Two people play each other: one human-human round on cramped_room, no other pages."""
+    data = study_data(tmp_path / "study.db", **study)
+    data["agents"].append({"name": "human", "source": "human"})
+    data["rounds"] = {"layouts": ["cramped_room"], "agents": ["human"]}
+    for key in ("consent", "instructions", "practice", "attention", "final"):
+        data.pop(key)
+    return data
+
+
 def write_config(tmp_path: Path, tick_ms: int = 50, horizon: int = 400, **study) -> Path:
     """study.toml of `study_data` without the practice round, for a server in its own process."""
     data = study_data(tmp_path / "study.db", tick_ms=tick_ms, horizon=horizon, **study)
@@ -48,6 +58,13 @@ def make_runtime(data: dict, base: Path):
     runtime = Runtime(parse_config(data, base), ADMIN)
     runtime.prepare()
     return runtime
+
+
+def join(client, pid="p1") -> str:
+    """Enrol through /join (as a panel's link would) and return the session token."""
+    response = client.get("/join", params={"pid": pid}, follow_redirects=False)
+    assert response.status_code == 303
+    return response.headers["location"].rsplit("/", 1)[-1]
 
 
 def submit(client, token: str, answers: dict | None = None, csrf: str | None = None, step: int | None = None):
@@ -71,6 +88,25 @@ def play_over_socket(client, token: str, action: int = 5, extra_messages=()) -> 
                 ws.send_text(json.dumps({"type": "action", "action": action}))
             elif message["type"] == "end":
                 return message, received
+
+
+def play_within(client, token: str, seconds: float, **kwargs) -> tuple[dict, list[dict]]:
+    """`play_over_socket`, failing the test (and stopping the live games, so everything unwinds) if the game has
+    not ended within `seconds`."""
+    import threading
+
+    import pytest
+    result = {}
+    thread = threading.Thread(target=lambda: result.update(played=play_over_socket(client, token, **kwargs)),
+                              daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if "played" not in result:
+        for live in list(client.app.state.runtime.live.values()):
+            live.game.stop()
+        thread.join(10)
+        pytest.fail(f"the game did not end within {seconds} s")
+    return result["played"]
 
 
 LIKERT = {"coordination": 4, "adapted": 3, "humanlike": 2, "frustrating": 1}

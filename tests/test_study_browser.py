@@ -110,7 +110,8 @@ def test_a_participant_goes_through_the_whole_study(tmp_path, browser):
     assert {0, 2, 3, 5} & set(human.tolist()) and (human != 4).sum() >= 10   # the browser's keys were played
 
     db = Database(url)
-    path, games, steps = export_games(db, tmp_path / "browser_export.npz")
+    export = export_games(db, tmp_path / "browser_export.npz")
+    path, games, steps = export.path, export.games, export.steps
     db.close()
     assert (games, steps) == (2, 120) and check_replay(path) == []
     assert {t.meta["participant_ids"][0] for t in load_trajectories(path)} == {participant.id}

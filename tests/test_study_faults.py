@@ -58,7 +58,8 @@ def test_sigkill_mid_game_loses_nothing_committed(tmp_path):
         page = httpx.get(f"{restarted.url}/api/s/{token}").json()
         assert page["kind"] == "game"
         db = Database(url)
-        path, n, _ = export_games(db, tmp_path / "cut.npz", incomplete=True)
+        export = export_games(db, tmp_path / "cut.npz", incomplete=True)
+        path, n = export.path, export.games
         assert n == 1 and check_replay(path) == []       # the cut-off game replays as far as it went
         db.close()
     finally:

@@ -135,17 +135,24 @@ def test_one_session_flooding_on_many_sockets_does_not_slow_another_game(server)
     assert len(gaps) > 60 and gaps[int(0.99 * len(gaps))] < 0.2, gaps[-5:]  # 50 ms ticks, p99 under 200 ms
 
 
-def _raw_text_frames(url: str, token: str, payload: bytes, frames: int) -> None:
-    """A websocket handshake by hand, then `frames` masked text frames carrying `payload` (any bytes)."""
+def _raw_socket(url: str, token: str):
+    """A websocket opened by hand (handshake only): the test then sends what no library would, or nothing."""
     import base64
     import os
     import socket
     host, port = url.split("//")[1].split(":")
-    with socket.create_connection((host, int(port)), timeout=10) as sock:
-        key = base64.b64encode(os.urandom(16)).decode()
-        sock.sendall((f"GET /ws/{token} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
-                      f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
-        assert b" 101 " in sock.recv(4096).split(b"\r\n")[0]
+    sock = socket.create_connection((host, int(port)), timeout=10)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall((f"GET /ws/{token} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+                  f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    assert b" 101 " in sock.recv(4096).split(b"\r\n")[0]
+    return sock
+
+
+def _raw_text_frames(url: str, token: str, payload: bytes, frames: int) -> None:
+    """A websocket handshake by hand, then `frames` masked text frames carrying `payload` (any bytes)."""
+    import os
+    with _raw_socket(url, token) as sock:
         mask = os.urandom(4)
         body = bytes(b ^ mask[i % 4] for i, b in enumerate(payload))
         frame = bytes([0x81, 0x80 | len(payload)]) + mask + body
@@ -166,3 +173,22 @@ def test_invalid_utf8_frames_close_the_socket_without_a_traceback(server):
     log = server.log.read_text()
     assert "Traceback" not in log, log[-2000:]
     assert "Invalid UTF-8" in log  # one line says what was refused
+
+
+def test_a_socket_whose_network_is_gone_is_closed_by_its_pings_and_its_seat_is_absent(tmp_path):
+    """A browser whose network vanished sends no close and answers no ping (here: a socket that goes silent
+    after its handshake). The server's pings find it within ping interval + timeout (0.5 + 1 s here), and from
+    then on the seat's steps are recorded absent, not as the person's STAYs."""
+    from study_support import database_rows
+    process = ServerProcess(write_config(tmp_path, tick_ms=50, horizon=400, ping_interval_s=0.5,
+                                         ping_timeout_s=1.0)).start()
+    try:
+        token = _at_first_game(process)
+        with _raw_socket(process.url, token):
+            time.sleep(4.0)                      # silent: no reads, no pongs, no close
+            steps = sorted(database_rows(f"sqlite:///{tmp_path / 'study.db'}")["steps"], key=lambda s: s.t)
+    finally:
+        process.kill()
+    late = [s.absent for s in steps if s.at_ms > 2_500]   # found by 0.5 + 1 s, with a second of room
+    assert steps and steps[0].absent == 0                # there at first
+    assert len(late) > 10 and all(late), [(s.t, s.at_ms, s.absent) for s in steps][-5:]

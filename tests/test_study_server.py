@@ -19,6 +19,7 @@ from gamma_coop.study.messages import BadMessage, RateLimit, parse_client_messag
 from gamma_coop.study.server import create_app  # noqa: E402
 from gamma_coop.study.storage import COMPLETE, INCOMPLETE, SKIPPED  # noqa: E402
 from study_support import ADMIN, LIKERT, database_rows, make_runtime, play_over_socket, study_data, submit  # noqa: E402
+from study_support import human_pair_data, join as _join  # noqa: E402
 
 
 @pytest.fixture
@@ -27,12 +28,6 @@ def client(tmp_path):
     with TestClient(create_app(runtime)) as c:
         c.runtime = runtime
         yield c
-
-
-def _join(client, pid="p1"):
-    response = client.get("/join", params={"pid": pid}, follow_redirects=False)
-    assert response.status_code == 303
-    return response.headers["location"].rsplit("/", 1)[-1]
 
 
 def test_a_whole_participant_is_stored_and_exported(client, tmp_path):
@@ -68,14 +63,15 @@ def test_a_whole_participant_is_stored_and_exported(client, tmp_path):
     assert len(surveys) == 8 and {a.game_id for a in surveys} == {g.id for g in games[1:]}
     assert {a.key: a.value for a in surveys if a.game_id == games[1].id} == LIKERT
 
-    path, n, steps = export_games(client.runtime.db, tmp_path / "out.npz")
+    export = export_games(client.runtime.db, tmp_path / "out.npz")
+    path, n, steps = export.path, export.games, export.steps
     assert (n, steps) == (2, 30)
     trajectories = load_trajectories(path)
     assert [t.meta["human_seats"] for t in trajectories] == [[0], [0]]
     assert trajectories[0].meta["player_ids"][0] == f"study-p{participant.id}"
     assert trajectories[0].meta["player_ids"][1].startswith("agent-")
     assert check_replay(path) == []
-    _, n_all, _ = export_games(client.runtime.db, tmp_path / "all.npz", practice=True)
+    n_all = export_games(client.runtime.db, tmp_path / "all.npz", practice=True).games
     assert n_all == 3
 
 
@@ -202,7 +198,8 @@ def test_a_flooded_page_is_taken_back_before_its_round_is_abandoned(tmp_path):
     """A flood closes the socket with 4430 (slow down); the session may reconnect after half the abandon limit, and
     the round it was playing goes on (it was not abandoned and does not start again)."""
     from starlette.websockets import WebSocketDisconnect
-    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_messages_per_s=5, abandon_after_s=8.0)
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_messages_per_s=5, abandon_after_s=8.0,
+                      max_absent_share=0.5)  # the 4-s cool-down is a fifth of the round: it must not void it here
     data.pop("practice")  # the first game is then a 20-s round, which outlasts the flood and the cool-down
     runtime = make_runtime(data, tmp_path)
     with TestClient(create_app(runtime)) as client:
@@ -229,17 +226,8 @@ def test_a_flooded_page_is_taken_back_before_its_round_is_abandoned(tmp_path):
         assert len(database_rows(runtime.config.database_url)["games"]) == 1  # not a second start of it
 
 
-def _human_pair_data(tmp_path, **study):
-    data = study_data(tmp_path / "study.db", **study)
-    data["agents"].append({"name": "human", "source": "human"})
-    data["rounds"] = {"layouts": ["cramped_room"], "agents": ["human"]}
-    for key in ("consent", "instructions", "practice", "attention", "final"):
-        data.pop(key)
-    return data
-
-
 def test_two_participants_play_together(tmp_path):
-    runtime = make_runtime(_human_pair_data(tmp_path), tmp_path)
+    runtime = make_runtime(human_pair_data(tmp_path), tmp_path)
     with TestClient(create_app(runtime)) as client:
         tokens = [_join(client, "a"), _join(client, "b")]
         results = {}
@@ -261,7 +249,7 @@ def test_two_participants_play_together(tmp_path):
 
 
 def test_a_partner_that_never_comes_skips_the_round(tmp_path):
-    runtime = make_runtime(_human_pair_data(tmp_path, pair_timeout_s=0.3), tmp_path)
+    runtime = make_runtime(human_pair_data(tmp_path, pair_timeout_s=0.3), tmp_path)
     with TestClient(create_app(runtime)) as client:
         token = _join(client)
         end, received = play_over_socket(client, token)
@@ -338,7 +326,7 @@ def test_consecutive_games_get_phases_spread_over_the_tick(client):
 def test_a_second_tab_waits_beside_the_first_and_nothing_is_skipped(tmp_path):
     """A participant waiting for a human partner opens a second tab: both wait for the same partner, the game
     is played once, and no skipped round is recorded when the first wait's time is up."""
-    runtime = make_runtime(_human_pair_data(tmp_path, pair_timeout_s=1.5), tmp_path)
+    runtime = make_runtime(human_pair_data(tmp_path, pair_timeout_s=1.5), tmp_path)
     with TestClient(create_app(runtime)) as client:
         a, b = _join(client, "a"), _join(client, "b")
         with client.websocket_connect(f"/ws/{a}") as tab1, client.websocket_connect(f"/ws/{a}") as tab2:

@@ -41,7 +41,8 @@ def test_an_exported_soup_replays_exactly(tmp_path):
     recorder.close()
     (game,) = database_rows(db.url)["games"]
     assert game.status == COMPLETE and game.score == 20.0
-    path, games, steps = export_games(db, tmp_path / "out.npz")
+    export = export_games(db, tmp_path / "out.npz")
+    path, games, steps = export.path, export.games, export.steps
     assert (games, steps) == (1, len(SOUP_SCRIPT)) and check_replay(path) == []
     (t,) = load_trajectories(path)
     _, rewards, _ = replay_states(Overcooked(t.layout, t.dynamics), t.start, t.actions)
@@ -63,8 +64,9 @@ def test_games_left_running_become_incomplete_with_their_steps(tmp_path):
     rows = database_rows(db.url)
     assert {g.id: g.status for g in rows["games"]} == {"cut": INCOMPLETE, "done": COMPLETE}
     assert sorted(s.t for s in rows["steps"] if s.game_id == "cut") == list(range(25))
-    assert export_games(db, tmp_path / "complete.npz")[1] == 1                  # complete games only by default
-    path, games, _ = export_games(db, tmp_path / "all.npz", incomplete=True)
+    assert export_games(db, tmp_path / "complete.npz").games == 1                  # complete games only by default
+    export = export_games(db, tmp_path / "all.npz", incomplete=True)
+    path, games = export.path, export.games
     assert games == 2 and check_replay(path) == []
 
 

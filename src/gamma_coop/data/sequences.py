@@ -25,25 +25,36 @@ from gamma_coop.overcooked.env import Overcooked
 @dataclasses.dataclass
 class Sequences:
     """Trajectories of one layout and dynamics, stacked: start states [N], joint actions int8[N, T, 2] padded
-    with STAY after each trajectory's length, lengths [N]."""
+    with STAY after each trajectory's length, lengths [N], and bool[N, T, 2] the steps a player was absent (no
+    learning target: `Replayer` masks them out)."""
     env: Overcooked
     starts: State
     actions: np.ndarray
     lengths: np.ndarray
     meta: list[dict]
+    absent: np.ndarray
 
     def __len__(self) -> int:
         return len(self.lengths)
 
+    @property
+    def absent_steps(self) -> int:
+        return int(self.absent.sum())
+
+    def absent_note(self, source: str) -> str | None:
+        """What a trainer says when it leaves absent steps out of its loss (None when there are none)."""
+        n = self.absent_steps
+        return f"{source}: {n} absent steps (no player at the keys) left out of the loss" if n else None
+
     def fingerprint(self, source: str) -> str:
         """A short hash of the data (lengths, actions, where it came from): a training run resumes only on it."""
         return fingerprint({"lengths": self.lengths.tolist(), "actions": int(np.asarray(self.actions, np.int64).sum()),
-                            "source": source})
+                            "source": source, **({"absent": self.absent_steps} if self.absent_steps else {})})
 
     def subset(self, index) -> "Sequences":
         index = np.asarray(index, np.int64)
         return Sequences(self.env, jax.tree.map(lambda x: x[index], self.starts), self.actions[index],
-                         self.lengths[index], [self.meta[i] for i in index])
+                         self.lengths[index], [self.meta[i] for i in index], self.absent[index])
 
 
 def to_sequences(trajectories: list[Trajectory], env: Overcooked | None = None) -> Sequences:
@@ -56,10 +67,12 @@ def to_sequences(trajectories: list[Trajectory], env: Overcooked | None = None) 
     env = env or Overcooked(layout, dynamics=dynamics)
     lengths = np.array([len(t) for t in trajectories], np.int32)
     actions = np.full((len(trajectories), int(lengths.max()), 2), STAY, np.int8)
+    absent = np.zeros(actions.shape, bool)
     for i, t in enumerate(trajectories):
         actions[i, :len(t)] = t.actions
+        absent[i, :len(t)] = t.absent_mask()
     starts = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *[t.start for t in trajectories])
-    return Sequences(env, starts, actions, lengths, [dict(t.meta) for t in trajectories])
+    return Sequences(env, starts, actions, lengths, [dict(t.meta) for t in trajectories], absent)
 
 
 def covering_windows(seqs: Sequences, chunk: int, rows=None) -> np.ndarray:
@@ -97,7 +110,8 @@ def second_half(mask):
 
 class Replayer:
     """Observations of windows by replaying their trajectories: `(obs [B, chunk, ...], actions [B, chunk],
-    mask [B, chunk])` for the windows' player; mask is False past a trajectory's end and on skipped steps. Data
+    mask [B, chunk])` for the windows' player; mask is False past a trajectory's end, on skipped steps and on the
+    steps the player was absent (`Sequences.absent`: their STAY was not the player's). Data
     lives on the device once; each call sends only the window indices.
 
     `cached=True` (training, which reads every step many times) replays every trajectory once up front and keeps
@@ -112,6 +126,7 @@ class Replayer:
         self.starts = jax.device_put(seqs.starts)
         self.actions = jax.device_put(seqs.actions)
         self.lengths = jax.device_put(seqs.lengths)
+        self.present = jax.device_put(~seqs.absent)
         space = seqs.env.observation_space(encoding)
         itemsize = 2 if encoding == "featurized" else space.dtype.itemsize
         size = seqs.actions.size * int(np.prod(space.shape)) * itemsize
@@ -124,10 +139,10 @@ class Replayer:
     def __call__(self, windows: np.ndarray):
         w = jnp.asarray(windows, jnp.int32)
         if self.cached:
-            return _gather_windows(self.chunk, self.observations, self.actions, self.lengths,
+            return _gather_windows(self.chunk, self.observations, self.actions, self.lengths, self.present,
                                    w[:, 0], w[:, 1], w[:, 2], w[:, 3])
         return _replay_windows(self.seqs.env, self.encoding, self.chunk, self.starts, self.actions, self.lengths,
-                               w[:, 0], w[:, 1], w[:, 2], w[:, 3])
+                               self.present, w[:, 0], w[:, 1], w[:, 2], w[:, 3])
 
     def _observe_all(self, rows_per_call: int = 64) -> jax.Array:
         n = len(self.seqs)
@@ -160,20 +175,20 @@ def _observe_rows(env: Overcooked, encoding: str, starts, actions, rows):
 
 
 @functools.partial(jax.jit, static_argnums=0)
-def _gather_windows(chunk: int, observations, actions, lengths, row, player, offset, skip):
+def _gather_windows(chunk: int, observations, actions, lengths, present, row, player, offset, skip):
     k = jnp.arange(chunk)
     t = offset[:, None] + k
     at = jnp.minimum(t, actions.shape[1] - 1)
     obs = observations[row[:, None], at, player[:, None]]
     if obs.dtype == jnp.float16:
         obs = obs.astype(jnp.float32)
-    mask = (k >= skip[:, None]) & (t < lengths[row][:, None])
+    mask = (k >= skip[:, None]) & (t < lengths[row][:, None]) & present[row[:, None], at, player[:, None]]
     return obs, actions[row[:, None], at, player[:, None]].astype(jnp.int32), mask
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def _replay_windows(env: Overcooked, encoding: str, chunk: int, starts, actions, lengths, row, player, offset,
-                    skip):
+def _replay_windows(env: Overcooked, encoding: str, chunk: int, starts, actions, lengths, present, row, player,
+                    offset, skip):
     B, T = row.shape[0], actions.shape[1]
     acts = actions[row].astype(jnp.int32)                      # [B, T, 2]
     state = jax.tree.map(lambda x: x[row], starts)
@@ -191,7 +206,8 @@ def _replay_windows(env: Overcooked, encoding: str, chunk: int, starts, actions,
         t = offset + k
         joint = jnp.take_along_axis(acts, jnp.minimum(t, T - 1)[:, None, None], 1)[:, 0]
         obs = observe(env, encoding, state)[seat, player]
-        return step(state, joint), (obs, joint[seat, player], (k >= skip) & (t < lengths[row]))
+        played = present[row, jnp.minimum(t, T - 1), player]
+        return step(state, joint), (obs, joint[seat, player], (k >= skip) & (t < lengths[row]) & played)
 
     _, (obs, own, mask) = jax.lax.scan(record, state, jnp.arange(chunk))
     return obs.swapaxes(0, 1), own.swapaxes(0, 1), mask.swapaxes(0, 1)

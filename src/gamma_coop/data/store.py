@@ -40,9 +40,15 @@ class Trajectory:
     actions: np.ndarray          # int8[T, 2]
     rewards: np.ndarray          # float32[T] sparse team reward of each step
     meta: dict = dataclasses.field(default_factory=dict)  # source, player_ids, split, anything JSON
+    # bool[T, 2]: steps a player was not there (a study participant's browser gone), whose action is the server's
+    # STAY and not the player's choice; None: every step was played. Learning leaves these steps out.
+    absent: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.actions)
+
+    def absent_mask(self) -> np.ndarray:
+        return np.zeros((len(self), 2), bool) if self.absent is None else np.asarray(self.absent, bool)
 
 
 def save_trajectories(path: str | Path, trajectories: list[Trajectory], extra: dict | None = None) -> Path:
@@ -65,6 +71,8 @@ def save_trajectories(path: str | Path, trajectories: list[Trajectory], extra: d
     lengths = np.array([len(t) for t in trajectories], np.int64)
     arrays["actions"] = np.concatenate([np.asarray(t.actions, np.int8).reshape(-1, 2) for t in trajectories])
     arrays["rewards"] = np.concatenate([np.asarray(t.rewards, np.float32).reshape(-1) for t in trajectories])
+    if any(t.absent is not None for t in trajectories):  # optional: files of fully played games do not carry it
+        arrays["absent"] = np.concatenate([t.absent_mask().reshape(-1, 2) for t in trajectories])
     arrays["lengths"], arrays["group"], arrays["row"] = lengths, group_of, row_of
     header = {"schema_version": SCHEMA_VERSION, "count": len(trajectories), "groups": len(groups),
               "trajectories": [{"layout": t.layout, "dynamics": t.dynamics, **t.meta} for t in trajectories],
@@ -132,6 +140,9 @@ def load_trajectories(path: str | Path) -> list[Trajectory]:
         fail("actions outside 0..5")
     if not np.all(np.isfinite(arrays["rewards"])):
         fail("rewards that are not finite")
+    absent = data.get("absent")
+    if absent is not None and (absent.dtype != bool or absent.shape != arrays["actions"].shape):
+        fail("array 'absent' is not one bool pair per step (truncated or altered file)")
     offsets = np.concatenate([[0], np.cumsum(lengths)])
     games: dict[tuple, Overcooked] = {}
     out = []
@@ -156,7 +167,8 @@ def load_trajectories(path: str | Path) -> list[Trajectory]:
         del meta["layout"], meta["dynamics"]
         out.append(Trajectory(layout=layout, dynamics=dynamics, start=start,
                               actions=arrays["actions"][offsets[i]:offsets[i + 1]],
-                              rewards=arrays["rewards"][offsets[i]:offsets[i + 1]], meta=meta))
+                              rewards=arrays["rewards"][offsets[i]:offsets[i + 1]], meta=meta,
+                              absent=None if absent is None else absent[offsets[i]:offsets[i + 1]]))
     return out
 
 

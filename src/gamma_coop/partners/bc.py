@@ -139,6 +139,8 @@ def fit_bc(trajectories, source: str, out: Path, *, seed: int = 0, max_epochs: i
     if (out / MANIFEST).exists() and not resume:
         raise CheckpointError(f"{out} already holds an artifact ({MANIFEST}); choose another directory")
     seqs = to_sequences(trajectories)
+    if seqs.absent_note(source) and console is not None:
+        console.print(seqs.absent_note(source))
     cfg = BCConfig(max_epochs=max_epochs, unstuck_steps=unstuck_steps, seed=seed)
     obs, actions, sequence = bc_samples(seqs, cfg.obs)
     try:
@@ -161,6 +163,7 @@ def save_bc(path: Path, result: BCResult, cfg: BCConfig, seqs: Sequences, source
         path, method="bc", layout=env.layout.name, dynamics=env.dynamics, horizon=env.horizon, net=cfg.net,
         members=[member], params=jax.tree.map(lambda p: p[None], result.params), config=dataclasses.asdict(cfg),
         extra={"unstuck_steps": cfg.unstuck_steps, "data": source, "trajectories": len(seqs),
+               "absent_steps_left_out": seqs.absent_steps,
                "bc": {"best_epoch": result.best_epoch, "epochs": len(result.history), "val_loss": result.val_loss,
                       "val_accuracy": result.val_accuracy, "train_steps": result.train_steps,
                       "val_steps": result.val_steps}})

@@ -15,6 +15,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 study_app = typer.Typer(help="The human study: serve it, export its games, report its results.",
@@ -99,9 +100,12 @@ def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: 
     # collector's sight, a full collection scans only what the games allocate (otherwise a pause of many ms)
     gc.collect()
     gc.freeze()
-    # State messages are a few hundred bytes: compressing each for every client costs the loop more than it saves
+    # State messages are a few hundred bytes: compressing each for every client costs the loop more than it saves.
+    # Frequent pings find a socket whose network is gone (no close) within seconds: its seat is then absent.
+    study = runtime.config.study
     server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=64 * 1024,
-                                           ws_ping_interval=20, ws_per_message_deflate=False))
+                                           ws_ping_interval=study.ping_interval_s, ws_ping_timeout=study.ping_timeout_s,
+                                           ws_per_message_deflate=False))
     logging.getLogger("uvicorn.error").addFilter(_without_client_tracebacks)
     started = time.monotonic()
 
@@ -161,17 +165,21 @@ def export(out: Path = typer.Option(..., help="trajectory file (.npz) to write")
     try:
         with Progress(console=err_console, transient=True) as progress:
             task = progress.add_task("exporting games", total=None)
-            path, games, steps = export_games(database, out, practice, incomplete, attentive_only,
-                                              progress=lambda d, t: progress.update(task, completed=d, total=t))
+            export = export_games(database, out, practice, incomplete, attentive_only,
+                                  progress=lambda d, t: progress.update(task, completed=d, total=t))
     except NoGamesError as err:
         _fail(str(err))
     except OSError as err:
         _fail(f"{out}: cannot be written ({err.strerror or err})")
+    for line in export.damaged:
+        err_console.print(f"[yellow]left out:[/] {escape(line)}")
+    path, games = export.path, export.games
     problems = check_replay(path)
     for line in problems[:5]:
         err_console.print(f"[yellow]mismatch:[/] {line}")
-    console.print(f"wrote {path}: {games} games, {steps} steps; replayed through the env: "
-                  f"{games - len(problems)}/{games} reproduce their recorded rewards")
+    console.print(f"wrote {path}: {games} games, {export.steps} steps ({export.absent_steps} of them a player's absent, "
+                  f"left out of learning); replayed through the env: {games - len(problems)}/{games} reproduce their "
+                  f"recorded rewards" + (f"; {len(export.damaged)} damaged games left out" if export.damaged else ""))
     if problems:
         raise typer.Exit(1)
 

@@ -51,6 +51,11 @@ class StudySettings(_Strict):
     abandon_after_s: float = Field(10.0, gt=0)   # a game nobody is connected to for this long ends, incomplete
     max_messages_per_s: float = Field(30.0, gt=0)  # per session, all its sockets together
     max_sockets_per_session: int = Field(4, ge=1)  # open websockets of one session (tabs, reconnects)
+    # a round in which a human seat had no browser connected for more than this share of its steps is not complete
+    # (those steps are the server's STAYs, not the person's): it ends there and starts again, and moves nobody on
+    max_absent_share: float = Field(0.25, ge=0, le=1)
+    ping_interval_s: float = Field(1.0, gt=0, le=60)  # websocket pings: a socket whose network is gone (no close)
+    ping_timeout_s: float = Field(2.0, gt=0, le=60)   # is closed this long after an unanswered ping
 
 
 class AgentSpec(_Strict):

@@ -10,7 +10,7 @@ import concurrent.futures
 import secrets
 import time
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Awaitable, Optional
 
 import jax
 import numpy as np
@@ -38,10 +38,15 @@ class LiveGame:
     countdown_s: float
     outboxes: dict[int, set] = field(default_factory=lambda: {0: set(), 1: set()})
     last_connected: float = field(default_factory=time.monotonic)
+    absent_steps: dict[int, int] = field(default_factory=lambda: {0: 0, 1: 0})  # per human seat
     task: Optional[asyncio.Task] = None
 
     def connected(self) -> bool:
         return any(self.outboxes[s] for s in self.game.human_seats)
+
+    def absent_beyond(self, share: float) -> bool:
+        """Whether a human seat was absent for more than `share` of the round's steps (the round cannot count)."""
+        return any(self.absent_steps[s] > share * self.game.horizon for s in self.game.human_seats)
 
     def broadcast(self, message: dict) -> None:
         for boxes in self.outboxes.values():
@@ -227,8 +232,10 @@ class Games:
     def _record_step(self, live: LiveGame, actions: tuple[int, int], reward: float) -> None:
         game = live.game
         at_ms = (game.tick_times[-1] - game.tick_times[0]) * 1e3
-        absent = sum(1 << s for s in game.human_seats if not live.outboxes[s])
-        self.recorder.add_step(game.id, game.t - 1, actions, reward, at_ms, absent)
+        absent = [s for s in game.human_seats if not live.outboxes[s]]
+        for seat in absent:
+            live.absent_steps[seat] += 1
+        self.recorder.add_step(game.id, game.t - 1, actions, reward, at_ms, sum(1 << s for s in absent))
         if len(game.tick_times) > 1:
             self.tick_intervals_ms.append((game.tick_times[-1] - game.tick_times[-2]) * 1e3)
 
@@ -238,12 +245,16 @@ class Games:
         return participant.id, step, step + jump, pages[min(step + jump, len(pages) - 1)].kind == "done"
 
     async def _play(self, live: LiveGame, humans: list[tuple[int, int, int, bool]]) -> None:
+        """Play the game, then record how it ended. It is complete only when it reached its horizon with every human
+        present for enough of it, and only once its last step and its end are committed: while the database
+        refuses them, the players are told it is saving and the round waits."""
         game, abandon_after = live.game, self.config.study.abandon_after_s
         status = INCOMPLETE
         try:
             await self._wait_countdown(live)
             await game.run(after_tick=lambda g: self._after_tick(live, abandon_after))
-            status = COMPLETE if game.done else INCOMPLETE
+            absent = live.absent_beyond(self.config.study.max_absent_share)
+            status = COMPLETE if game.done and not absent else INCOMPLETE
         finally:
             advance = humans if status == COMPLETE else []
             for pid, step, *_ in advance:
@@ -251,14 +262,38 @@ class Games:
             done = self.recorder.finish_game(game.id, status, game.score, game.agent_late_steps,
                                              game.rejected_messages, advance)
             try:
-                await asyncio.wrap_future(done)
+                await self._saved(live, done)
+            except RuntimeError:  # never stored: the round was not finished, and can be played again
+                for pid, step, *_ in advance:
+                    if self.finished_step.get(pid) == step:
+                        del self.finished_step[pid]
+                status = INCOMPLETE
             finally:
                 for pid, *_ in humans:
                     if self.live.get(pid) is live:
                         del self.live[pid]
                 self.counts[status] += 1
                 self.counts["agent_late_steps"] += game.agent_late_steps
-                live.broadcast({"type": "end", "status": status, "score": game.score})
+                reason = "absent" if live.absent_beyond(self.config.study.max_absent_share) else None
+                live.broadcast({"type": "end", "status": status, "score": game.score, "reason": reason})
+
+    async def _saved(self, live: LiveGame, done: concurrent.futures.Future) -> None:
+        """Wait for a commit, telling the players the game is saving while the database refuses it."""
+        told = False
+        while not done.done():
+            if self.recorder.failing and not told:
+                live.broadcast({"type": "saving"})
+                told = True
+            await asyncio.sleep(0.05)
+        done.result()
+
+    async def _while_database_fails(self, live: LiveGame) -> None:
+        """The round pauses while the database refuses its steps (they wait in memory, in order), then goes on."""
+        live.broadcast({"type": "saving"})
+        while self.recorder.failing and not live.game.stopped:
+            await asyncio.sleep(0.1)
+            self._check_abandoned(live, self.config.study.abandon_after_s)
+        live.broadcast({"type": "saved"})
 
     async def _wait_countdown(self, live: LiveGame) -> None:
         end = time.monotonic() + live.countdown_s
@@ -266,9 +301,14 @@ class Games:
             await asyncio.sleep(min(0.05, max(0.0, end - time.monotonic())))
             self._check_abandoned(live, self.config.study.abandon_after_s)
 
-    def _after_tick(self, live: LiveGame, abandon_after: float) -> None:
+    def _after_tick(self, live: LiveGame, abandon_after: float) -> Optional[Awaitable]:
         live.broadcast(live.state_message())
         self._check_abandoned(live, abandon_after)
+        if live.absent_beyond(self.config.study.max_absent_share):
+            live.game.stop()  # it can no longer count; the players start the round again
+        elif self.recorder.failing:
+            return self._while_database_fails(live)
+        return None
 
     @staticmethod
     def _check_abandoned(live: LiveGame, abandon_after: float) -> None:
@@ -294,8 +334,10 @@ class Games:
                  if len(intervals) else "no ticks yet")
         c = self.counts
         recorder = self.recorder
-        writes = (f"; steps written {recorder.steps_written}" + (f", DATABASE WRITE ERRORS {recorder.write_errors}"
-                                                                 if recorder.write_errors else "")) if recorder else ""
+        writes = (f"; steps written {recorder.steps_written}"
+                  + (f", database write failures {recorder.write_errors} (retried)" if recorder.write_errors else "")
+                  + (", DATABASE REFUSING WRITES NOW" if recorder.failing else "")
+                  + (f", BATCHES LOST {recorder.batches_lost}" if recorder.batches_lost else "")) if recorder else ""
         return (f"live games {len({id(g) for g in self.live.values()})}, waiting {len(self.lobby)}; "
                 f"complete {c[COMPLETE]}, incomplete {c[INCOMPLETE]}, skipped {c['skipped']}; {ticks}; "
                 f"agent late steps {c['agent_late_steps']}; rejected messages {c['rejected_messages']}{writes}")

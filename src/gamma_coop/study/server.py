@@ -292,12 +292,14 @@ def create_app(runtime: Runtime) -> FastAPI:
         from gamma_coop.study.export import export_games   # its NoGamesError is a StudyError: a 404
         folder = Path(tempfile.mkdtemp(prefix="study-export-"))
         try:
-            export_games(runtime.db, folder / "study_games.npz")
+            export = export_games(runtime.db, folder / "study_games.npz")
         except BaseException:
             shutil.rmtree(folder, ignore_errors=True)
             raise
+        # the games left out (damaged: steps missing) are named in the file's header too
         return FileResponse(folder / "study_games.npz", filename="study_games.npz",
                             media_type="application/octet-stream",
+                            headers={"X-Games": str(export.games), "X-Damaged-Games-Left-Out": str(len(export.damaged))},
                             background=BackgroundTask(shutil.rmtree, folder, ignore_errors=True))  # once sent
 
     app.state.runtime = runtime

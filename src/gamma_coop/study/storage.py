@@ -188,14 +188,17 @@ class _Finish:
 
 class Recorder:
     """The one writer of game rows. `add_game`, `add_step` and `finish_game` return at once; the thread commits
-    what has queued up every `flush_s`; `finish_game`'s future resolves once that commit is done."""
+    what has queued up every `flush_s`; `finish_game`'s future resolves once that commit is done. A commit the
+    database refuses is retried until it is taken (`failing` meanwhile)."""
 
-    def __init__(self, db: Database, flush_s: float = 0.1):
-        self.db, self.flush_s = db, flush_s
+    def __init__(self, db: Database, flush_s: float = 0.1, max_backoff_s: float = 2.0, give_up_s: float = 30.0):
+        self.db, self.flush_s, self.max_backoff_s, self.give_up_s = db, flush_s, max_backoff_s, give_up_s
         self._queue: queue.Queue = queue.Queue()
         self._stop = threading.Event()
+        self._failing = threading.Event()
         self.steps_written = 0
-        self.write_errors = 0
+        self.write_errors = 0        # failed attempts (each retried)
+        self.batches_lost = 0        # batches given up on at close, the database still refusing them
         self._thread = threading.Thread(target=self._run, name="study-recorder", daemon=True)
         self._thread.start()
 
@@ -235,9 +238,17 @@ class Recorder:
                     break
             self._write(batch)
 
+    @property
+    def failing(self) -> bool:
+        """True while a batch is waiting for the database to take it again (the games pause meanwhile)."""
+        return self._failing.is_set()
+
     def _write(self, batch: list) -> None:
-        written = False
-        for attempt in range(5):
+        """Commit `batch`, retrying with backoff for as long as the database refuses it (a full disk, a file made
+        read-only, a lock held too long): nothing played is dropped, and every later batch waits behind this one,
+        so rows stay in order. Only at `close` does it give up, after `give_up_s`."""
+        written, attempt, stop_by = False, 0, None
+        while not written:
             try:
                 with self.db.session.begin() as s:
                     for item in batch:
@@ -253,17 +264,29 @@ class Recorder:
                         else:
                             s.add(item)
                 written = True
-                break
-            except OperationalError as err:  # e.g. the database locked for longer than its timeout
-                log.warning("study database write failed (attempt %d): %s", attempt + 1, err)
-                time.sleep(0.2 * (attempt + 1))
+            except OperationalError as err:
+                attempt += 1
+                self._failing.set()
+                self.write_errors += 1
+                log.warning("study database write failed (attempt %d, %d rows waiting): %s", attempt, len(batch),
+                            getattr(err, "orig", None) or err)
+                if self._stop.is_set():
+                    stop_by = stop_by or time.monotonic() + self.give_up_s
+                    if time.monotonic() > stop_by:
+                        break
+                time.sleep(min(self.max_backoff_s, 0.1 * 2 ** min(attempt, 10)))
             except Exception:  # a bug: tell whoever waits, and keep the thread alive for the other games
                 log.exception("study database write failed")
                 break
+        self._failing.clear()  # written, or given up on: either way nothing waits for the database now
         if written:
+            if attempt:
+                log.warning("study database writable again: %d rows written after %d failed attempts",
+                            len(batch), attempt)
             self.steps_written += sum(isinstance(item, StepRow) for item in batch)
         else:
-            self.write_errors += 1
+            self.batches_lost += 1
+            log.error("study database: %d rows of this batch are not stored", len(batch))
         for item in batch:
             if isinstance(item, _Finish):
                 if written:

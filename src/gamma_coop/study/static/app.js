@@ -177,12 +177,18 @@ function playGame(canvas, status, scoreEl, timeEl) {
       status.textContent = "Waiting for another participant to join…";
     } else if (msg.type === "error") {
       status.textContent = msg.error;
+    } else if (msg.type === "saving") {
+      status.textContent = "Saving your game… it goes on in a moment.";
+    } else if (msg.type === "saved") {
+      status.textContent = "";
     } else if (msg.type === "end") {
       ended = true;
       cleanup();
       ws.close();
       status.textContent = msg.status === "complete" ? `Round over: you scored ${msg.score} points together.`
-        : msg.status === "refused" ? status.textContent : "The round was interrupted; it will start again.";
+        : msg.status === "refused" ? status.textContent
+        : msg.reason === "absent" ? "A player was away for too much of the round, so it does not count; it will start again."
+        : "The round was interrupted; it will start again.";
       setTimeout(load, msg.status === "complete" ? 1500 : 3000);
     }
   };
