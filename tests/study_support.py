@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 from sqlalchemy import select
@@ -60,11 +61,22 @@ def make_runtime(data: dict, base: Path):
     return runtime
 
 
-def join(client, pid="p1") -> str:
-    """Enrol through /join (as a panel's link would) and return the session token."""
-    response = client.get("/join", params={"pid": pid}, follow_redirects=False)
-    assert response.status_code == 303
+def join(client, pid: str | None = "p1") -> str:
+    """Enrol as a person would: open /join (a panel's link), press Begin (the form's POST); the session token.
+    `client`: a TestClient or an httpx.Client (both keep the form's cookie)."""
+    page = client.get("/join", params={"pid": pid} if pid is not None else {})
+    assert page.status_code == 200, page.text
+    csrf = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
+    response = client.post("/join", data={"pid": pid or "", "csrf": csrf}, follow_redirects=False)
+    assert response.status_code == 303, response.text
     return response.headers["location"].rsplit("/", 1)[-1]
+
+
+def join_server(url: str, pid: str) -> str:
+    """`join` against a server in its own process."""
+    import httpx
+    with httpx.Client(base_url=url, timeout=10) as client:
+        return join(client, pid)
 
 
 def submit(client, token: str, answers: dict | None = None, csrf: str | None = None, step: int | None = None):

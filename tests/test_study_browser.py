@@ -67,7 +67,8 @@ def test_a_participant_goes_through_the_whole_study(tmp_path, browser):
     with ServerProcess(_toml(data, tmp_path / "study.toml")) as server:
         page = browser.new_page()
         page.goto(f"{server.url}/")
-        page.click("#start")
+        page.click("#start")                                     # the landing page's link: the enrolment form
+        page.click("#begin")                                     # its POST enrols
         page.wait_for_selector("text=You agree to play.")
         page.click("#continue")                                  # consent not ticked: refused
         page.wait_for_selector("text=please answer: I have read")
@@ -127,6 +128,7 @@ def test_a_game_at_the_real_tick(tmp_path, browser):
     with ServerProcess(_toml(data, tmp_path / "study.toml")) as server:
         page = browser.new_page(viewport={"width": 900, "height": 760})
         page.goto(f"{server.url}/join?pid=realtick")
+        page.click("#begin")
         _play(page, "#completion-code", 0.15, screenshot=ARTIFACTS / "study_game.png")
     rows = database_rows(f"sqlite:///{tmp_path / 'study.db'}")
     (game,) = rows["games"]
@@ -151,6 +153,7 @@ def test_a_dropped_connection_is_retried_and_the_participant_is_told(tmp_path, b
         # tests above run the app itself under that CSP)
         page = browser.new_page(bypass_csp=True)
         page.goto(f"{server.url}/join?pid=reconnect")
+        page.click("#begin")
         page.wait_for_function("document.querySelector('canvas#game') && Number("
                                "document.getElementById('time-left').textContent) < 58", timeout=20_000)
         server.kill()                                          # as a crash or a network cut looks to the page

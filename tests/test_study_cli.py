@@ -15,7 +15,7 @@ from gamma_coop.data import load_trajectories  # noqa: E402
 from gamma_coop.study.report import build_report, holm  # noqa: E402
 from gamma_coop.study.server import create_app  # noqa: E402
 from gamma_coop.study.storage import Database  # noqa: E402
-from study_support import make_runtime, play_over_socket, study_data, submit  # noqa: E402
+from study_support import join, make_runtime, play_over_socket, study_data, submit  # noqa: E402
 
 runner = CliRunner()
 
@@ -30,7 +30,7 @@ def played(tmp_path_factory):
     runtime = make_runtime(data, tmp_path)
     with TestClient(create_app(runtime)) as client:
         for k in range(4):
-            token = client.get("/join", follow_redirects=False).headers["location"].rsplit("/", 1)[-1]
+            token = join(client, None)
             while (page := client.get(f"/api/s/{token}").json())["kind"] != "done":
                 if page["kind"] == "game":
                     play_over_socket(client, token, action=5)

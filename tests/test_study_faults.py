@@ -13,7 +13,7 @@ from gamma_coop.study.bench import ServerProcess, run_bench
 from gamma_coop.study.config import load_config
 from gamma_coop.study.export import check_replay, export_games
 from gamma_coop.study.storage import INCOMPLETE, Database
-from study_support import SMALL_NET, database_rows, write_config
+from study_support import SMALL_NET, database_rows, join_server, write_config
 
 
 async def _play_until_killed(server, token, seconds):
@@ -30,8 +30,7 @@ def test_sigkill_mid_game_loses_nothing_committed(tmp_path):
     url = load_config(config).database_url
     server = ServerProcess(config).start()
     try:
-        join = httpx.get(f"{server.url}/join", params={"pid": "k1"}, follow_redirects=True)
-        token = str(join.url).rsplit("/", 1)[-1]
+        token = join_server(server.url, "k1")
         page = httpx.get(f"{server.url}/api/s/{token}").json()
         for answers in ({"agree": True}, {}):
             page = httpx.post(f"{server.url}/api/s/{token}/submit", json={"step": page["index"], "answers": answers},

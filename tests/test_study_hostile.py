@@ -13,7 +13,7 @@ import websockets
 
 from gamma_coop.study.bench import ServerProcess
 from gamma_coop.study.server import MAX_BODY_BYTES
-from study_support import write_config
+from study_support import join_server, write_config
 
 CHUNK = b"x" * 65536
 
@@ -26,8 +26,7 @@ def server(tmp_path):
 
 
 def _at_first_game(server) -> str:
-    join = httpx.get(f"{server.url}/join", params={"pid": "player"}, follow_redirects=True, timeout=10)
-    token = str(join.url).rsplit("/", 1)[-1]
+    token = join_server(server.url, "player")
     page = httpx.get(f"{server.url}/api/s/{token}", timeout=10).json()
     for answers in ({"agree": True}, {}):
         page = httpx.post(f"{server.url}/api/s/{token}/submit", json={"step": page["index"], "answers": answers},
@@ -120,8 +119,7 @@ async def _flood(server, token: str, sockets: int, seconds: float) -> dict:
 
 def test_one_session_flooding_on_many_sockets_does_not_slow_another_game(server):
     player = _at_first_game(server)
-    join = httpx.get(f"{server.url}/join", params={"pid": "flooder"}, follow_redirects=True, timeout=10)
-    flooder = str(join.url).rsplit("/", 1)[-1]
+    flooder = join_server(server.url, "flooder")
 
     async def both():
         flood = asyncio.create_task(_flood(server, flooder, 6, 4.0))
@@ -192,3 +190,89 @@ def test_a_socket_whose_network_is_gone_is_closed_by_its_pings_and_its_seat_is_a
     late = [s.absent for s in steps if s.at_ms > 2_500]   # found by 0.5 + 1 s, with a second of room
     assert steps and steps[0].absent == 0                # there at first
     assert len(late) > 10 and all(late), [(s.t, s.at_ms, s.absent) for s in steps][-5:]
+
+
+def _raw(url: str):
+    import socket
+    host, port = url.split("//")[1].split(":")
+    return socket.create_connection((host, int(port)), timeout=10)
+
+
+def _closed_within(sock, seconds: float) -> tuple[bool, bytes]:
+    """Whether the server closed `sock` within `seconds` (reading what it sent until then)."""
+    import socket
+    sock.settimeout(0.1)
+    received, end = b"", time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            data = sock.recv(65536)
+        except socket.timeout:
+            continue
+        except OSError:
+            return True, received
+        if not data:
+            return True, received
+        received += data
+    return False, received
+
+
+def _closed_now(sock) -> bool:
+    """Whether the server has closed `sock` by now (without waiting)."""
+    import select
+    if not select.select([sock], [], [], 0)[0]:
+        return False
+    try:
+        return sock.recv(65536) == b""
+    except OSError:
+        return True
+
+
+def test_the_front_door_refuses_huge_and_slow_headers_bodies_where_none_is_taken_and_too_many_connections(tmp_path):
+    """While a participant plays: a 1 MB header is refused (400) at once; a request line never finished is closed
+    after header_timeout_s (2 s here); a GET with an 800 MB or a chunked body is answered 413, its body unread; past
+    max_connections (24 here) a connection is closed as it arrives; the game ticks on through all of it."""
+    process = ServerProcess(write_config(tmp_path, tick_ms=50, horizon=400, header_timeout_s=2.0,
+                                         max_connections=24)).start()
+    outcome = {}
+    try:
+        player = _at_first_game(process)
+
+        def attacks():
+            huge = _raw(process.url)
+            huge.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * (1 << 20) + b"\r\n\r\n")
+            outcome["huge"] = _closed_within(huge, 3.0)
+            slow = _raw(process.url)
+            slow.sendall(b"GET /heal")          # and nothing more
+            opened = time.monotonic()
+            outcome["slow"] = _closed_within(slow, 5.0), time.monotonic() - opened
+            outcome["body"] = []
+            for declared in (b"Content-Length: 800000000", b"Transfer-Encoding: chunked"):
+                body = _raw(process.url)
+                body.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n" + declared + b"\r\n\r\n"
+                             + (b"10000\r\n" if b"chunked" in declared else b"") + b"x" * 65536)
+                outcome["body"].append(_closed_within(body, 3.0))
+                body.close()
+            crowd = [_raw(process.url) for _ in range(40)]
+            time.sleep(0.3)                     # well before the header timeout: closed now = closed on arrival
+            outcome["crowd"] = [_closed_now(c) for c in crowd]
+            for sock in [huge, slow, *crowd]:
+                sock.close()
+
+        attacker = threading.Thread(target=attacks)
+        attacker.start()
+        arrivals = asyncio.run(_state_arrivals(process, player, 8.0))
+        attacker.join(30)
+        healthy = httpx.get(f"{process.url}/healthz", timeout=10).status_code
+    finally:
+        process.kill()
+    (closed, answer) = outcome["huge"]
+    assert closed and answer.startswith(b"HTTP/1.1 400")
+    (closed, _), after = outcome["slow"]
+    assert closed and 1.9 < after < 4.5
+    for closed, answer in outcome["body"]:      # declared, and chunked: answered at once, the rest never read
+        assert closed and answer.startswith(b"HTTP/1.1 413")
+    assert 10 <= sum(outcome["crowd"]) < 40              # the ones past 24 open connections (the player's among them)
+    assert healthy == 200
+    gaps = sorted(b - a for a, b in zip(arrivals, arrivals[1:]))
+    assert len(gaps) > 100 and gaps[int(0.99 * len(gaps))] < 0.2, gaps[-5:]  # 50-ms ticks, p99 under 200 ms
+    assert "Traceback" not in process.log.read_text()

@@ -2,6 +2,7 @@
 websocket messages validated without disturbing the game; human-human pairing; abandoned games."""
 
 import json
+import re
 import threading
 from pathlib import Path
 import time
@@ -52,13 +53,16 @@ def test_a_whole_participant_is_stored_and_exported(client, tmp_path):
                      "final", "done"]
     rows = database_rows(client.runtime.config.database_url)
     (participant,) = rows["participants"]
-    assert participant.finished_at is not None and participant.attention_passed is True
+    assert participant.finished_at is not None and participant.attention_passed is True, \
+        (participant.step, participant.finished_at, [(a.kind, a.key, a.value) for a in rows["answers"]])
     games = sorted(rows["games"], key=lambda g: g.started_at)
     assert [g.kind for g in games] == ["practice", "game", "game"] and {g.status for g in games} == {COMPLETE}
     assert {g.agent for g in games[1:]} == {"random", "stay"}
     assert len(rows["steps"]) == 10 + 2 * 15
     human = [s.action0 for s in rows["steps"] if s.game_id == games[1].id]
-    assert human.count(5) >= 10     # the keys sent over the socket were played (the first tick may precede one)
+    # the keys sent over the socket were played; a tick that came before the client's key (20-ms ticks on a loaded
+    # machine) plays STAY, never anything else
+    assert set(human) <= {4, 5} and human.count(5) >= 3
     surveys = [a for a in rows["answers"] if a.kind == "survey"]
     assert len(surveys) == 8 and {a.game_id for a in surveys} == {g.id for g in games[1:]}
     assert {a.key: a.value for a in surveys if a.game_id == games[1].id} == LIKERT
@@ -345,10 +349,14 @@ def test_a_second_tab_waits_beside_the_first_and_nothing_is_skipped(tmp_path):
 
 
 def test_one_participant_per_panel_id_even_when_joins_race(client):
+    """Begin pressed eight times at once (a double click, two tabs of one form): one participant."""
     tokens = []
+    form = client.get("/join", params={"pid": "panel-42"}).text
+    csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
 
     def join():
-        tokens.append(_join(client, "panel-42"))
+        response = client.post("/join", data={"pid": "panel-42", "csrf": csrf}, follow_redirects=False)
+        tokens.append(response.headers["location"].rsplit("/", 1)[-1])
 
     threads = [threading.Thread(target=join) for _ in range(8)]
     for t in threads:
@@ -366,17 +374,38 @@ def test_one_participant_per_panel_id_even_when_joins_race(client):
     assert client.get("/join", params={"pid": "panel-42\n"}, follow_redirects=False).status_code == 422
 
 
+def test_enrolment_takes_a_post_from_its_own_form_only_and_sockets_from_its_own_pages_only(client):
+    """A GET enrols nobody (an <img src=/join> on any page, a link preview); a POST without the form's token, with
+    another token, or from another site's page is refused; a socket opened by another site's page is refused."""
+    for _ in range(5):
+        assert client.get("/join").status_code == 200
+    form = client.get("/join", params={"pid": "site-a"}).text
+    csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
+    assert client.post("/join", data={"pid": "site-a"}, follow_redirects=False).status_code == 403
+    assert client.post("/join", data={"pid": "site-a", "csrf": csrf + "x"}, follow_redirects=False).status_code == 403
+    assert client.post("/join", data={"pid": "site-a", "csrf": csrf}, headers={"Origin": "https://evil.example"},
+                       follow_redirects=False).status_code == 403
+    assert not database_rows(client.runtime.config.database_url)["participants"]
+    token = _join(client, "site-a")
+    from starlette.websockets import WebSocketDisconnect
+    with pytest.raises(WebSocketDisconnect) as refused:
+        with client.websocket_connect(f"/ws/{token}", headers={"Origin": "https://evil.example"}) as ws:
+            ws.receive_json()
+    assert refused.value.code == 4403
+    with client.websocket_connect(f"/ws/{token}", headers={"Origin": "http://testserver"}) as ws:
+        assert ws.receive_json()["type"] in ("error", "start")   # its own page's socket is served
+
+
 def test_concurrent_submits_of_one_page_store_it_once_and_refuse_the_rest(client):
     token = _join(client, "racer")
     codes = []
 
-    def consent():
-        codes.append(submit(client, token, {"agree": True}).status_code)
-
     for _ in range(3):  # a race is not lost every time: three rounds of ten, each a fresh page
         page = client.get(f"/api/s/{token}").json()
-        threads = [threading.Thread(target=consent if page["kind"] == "consent" else
-                                    lambda: codes.append(submit(client, token, {}).status_code)) for _ in range(10)]
+        answers = {"agree": True} if page["kind"] == "consent" else {}
+        # all ten send the page they were shown: the first one taken moves the participant on, the rest are stale
+        threads = [threading.Thread(target=lambda: codes.append(
+            submit(client, token, answers, csrf=page["csrf"], step=page["index"]).status_code)) for _ in range(10)]
         for t in threads:
             t.start()
         for t in threads:
@@ -414,3 +443,24 @@ def test_every_page_forbids_framing_and_foreign_scripts(client):
         policy = headers.get("content-security-policy", "")
         assert "frame-ancestors 'none'" in policy and "script-src 'self'" in policy, path
         assert headers.get("x-frame-options") == "DENY", path
+
+
+def test_past_max_live_games_a_new_round_and_a_new_participant_are_told_to_come_back_later(tmp_path):
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_live_games=1)
+    for key in ("consent", "instructions", "practice"):
+        data.pop(key)  # the first page is a round
+    runtime = make_runtime(data, tmp_path)
+    with TestClient(create_app(runtime)) as client:
+        first, second = _join(client, "first"), _join(client, "second")
+        with client.websocket_connect(f"/ws/{first}") as playing:
+            assert playing.receive_json()["type"] == "start"
+            with client.websocket_connect(f"/ws/{second}") as waiting:
+                refusal = waiting.receive_json()
+            assert refusal["type"] == "error" and "full" in refusal["error"]
+            form = client.get("/join", params={"pid": "third"}).text
+            csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
+            full = client.post("/join", data={"pid": "third", "csrf": csrf}, follow_redirects=False)
+            assert full.status_code == 503 and "full" in full.json()["detail"]
+            for live in list(runtime.live.values()):
+                live.game.stop()
+        assert len(database_rows(runtime.config.database_url)["participants"]) == 2

@@ -9,10 +9,12 @@ what the fault and browser tests use.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import dataclasses
 import json
 import os
 import random
+import re
 import signal
 import socket
 import subprocess
@@ -124,14 +126,21 @@ def untrained_population(folder: Path, layout: str, net: dict = PAPER_NET) -> Pa
                            horizon=env.horizon, net=net, members=[member], params=params, config={})
 
 
+async def enrol(http, pid: str) -> str:
+    """As a participant's browser: the enrolment form (GET /join), then Begin (its POST); the session token."""
+    form = (await http.get("/join", params={"pid": pid})).text
+    csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
+    response = await http.post("/join", data={"pid": pid, "csrf": csrf})
+    return response.headers["location"].rsplit("/", 1)[-1]
+
+
 async def scripted_participant(base_url: str, seed: int, key_rate_hz: float = 4.0, pid: str = "") -> dict:
     """Join, play the game pressing random keys, return what this client saw."""
     import httpx
     import websockets
     rng = random.Random(seed)
     async with httpx.AsyncClient(base_url=base_url) as http:
-        response = await http.get("/join", params={"pid": pid or f"bench{seed}"})
-        token = response.headers["location"].rsplit("/", 1)[-1]
+        token = await enrol(http, pid or f"bench{seed}")
     arrivals, errors, end = [], [], None
     async with websockets.connect(base_url.replace("http", "ws", 1) + f"/ws/{token}") as ws:
         async def press():
@@ -158,14 +167,84 @@ async def scripted_participant(base_url: str, seed: int, key_rate_hz: float = 4.
 HOSTILE_PID = "hostile"
 
 
+async def _front_door_attacks(host: str, port: int, stop: asyncio.Event, seen: dict, slow: int = 100,
+                              flood: int = 600) -> None:
+    """What a server's front door is for, until `stop`: requests with 1 MB headers, one after another; `slow`
+    connections that send a request line a byte every 0.5 s and never finish it (each reopened once the server
+    closes it); and, every 2 s, `flood` connections opened 50 at a time (past the server's connection limit), held
+    for 0.3 s."""
+    async def closed_by_server(reader, within_s: float) -> bool:
+        try:
+            while await asyncio.wait_for(reader.read(65536), within_s):
+                pass
+            return True
+        except asyncio.TimeoutError:
+            return False
+        except OSError:  # reset: closed by the server too
+            return True
+
+    async def huge_headers():
+        while not stop.is_set():
+            seen["huge_headers"] += 1
+            try:
+                reader, writer = await asyncio.open_connection(host, port)
+                writer.write(b"GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: " + b"a" * (1 << 20) + b"\r\n\r\n")
+                seen["huge_headers_refused"] += await closed_by_server(reader, 5.0)
+                writer.close()
+            except OSError:  # reset while sending: refused too
+                seen["huge_headers_refused"] += 1
+                await asyncio.sleep(0.1)
+
+    async def slow_headers():
+        while not stop.is_set():
+            try:
+                reader, writer = await asyncio.open_connection(host, port)
+            except OSError:
+                await asyncio.sleep(0.5)
+                continue
+            seen["slow_headers"] += 1
+            with contextlib.suppress(OSError):
+                for byte in b"GET /healthz HTTP/1.1\r\n" * 1000:
+                    if stop.is_set() or reader.at_eof():
+                        break
+                    writer.write(bytes([byte]))
+                    await writer.drain()
+                    await asyncio.sleep(0.5)
+                    if reader.at_eof() or await closed_by_server(reader, 0):
+                        break
+            seen["slow_headers_closed"] += not stop.is_set()
+            writer.close()
+
+    async def connection_flood():
+        while not stop.is_set():
+            opened = []
+            for _ in range(flood // 50):  # 50 at a time, as fast as the attacker's loop lets it
+                opened += await asyncio.gather(*[asyncio.open_connection(host, port) for _ in range(50)],
+                                               return_exceptions=True)
+                await asyncio.sleep(0.02)
+            pairs = [o for o in opened if not isinstance(o, BaseException)]
+            seen["flood_connections"] += len(opened)
+            await asyncio.sleep(0.3)
+            closed = await asyncio.gather(*[closed_by_server(reader, 0.05) for reader, _ in pairs])
+            seen["flood_closed_on_arrival"] += sum(closed)
+            for _, writer in pairs:
+                writer.close()
+            await asyncio.sleep(2.0)
+
+    await asyncio.sleep(5.0)  # the participants have enrolled and are in their games: the attacks are beside them
+    await asyncio.gather(huge_headers(), connection_flood(), *[slow_headers() for _ in range(slow)])
+
+
 async def hostile_client(base_url: str, stop: asyncio.Event, sockets: int = 6, body_mb: int = 100) -> dict:
     """Beside the games until `stop`: POST bodies of `body_mb` MB with no Content-Length (chunked) to a route, one
-    after another, and, as participant HOSTILE_PID, flood actions on `sockets` websockets at once (reopening
-    each as the server closes it). Counts what the server did about it."""
+    after another; as participant HOSTILE_PID, flood actions on `sockets` websockets at once (reopening each as the
+    server closes it); and the front-door attacks (`_front_door_attacks`: huge and slow headers, a connection
+    flood). Counts what the server did about it."""
     import httpx
     import websockets
     seen = {"posts": 0, "posts_cut_off": 0, "sockets_opened": 0, "sockets_refused": 0, "sockets_closed": 0,
-            "messages": 0}
+            "messages": 0, "huge_headers": 0, "huge_headers_refused": 0, "slow_headers": 0, "slow_headers_closed": 0,
+            "flood_connections": 0, "flood_closed_on_arrival": 0}
 
     async def chunks():
         block = b"x" * 65536
@@ -184,7 +263,7 @@ async def hostile_client(base_url: str, stop: asyncio.Event, sockets: int = 6, b
                     seen["posts_cut_off"] += 1
 
     async with httpx.AsyncClient(base_url=base_url) as http:
-        token = (await http.get("/join", params={"pid": HOSTILE_PID})).headers["location"].rsplit("/", 1)[-1]
+        token = await enrol(http, HOSTILE_PID)
     url = base_url.replace("http", "ws", 1) + f"/ws/{token}"
 
     async def flood():
@@ -197,13 +276,15 @@ async def hostile_client(base_url: str, stop: asyncio.Event, sockets: int = 6, b
                         seen["messages"] += 1
                         if seen["messages"] % 50 == 0:
                             await asyncio.sleep(0)
-            except websockets.exceptions.InvalidStatus:
-                seen["sockets_refused"] += 1
+            except (websockets.exceptions.InvalidStatus, websockets.exceptions.InvalidMessage, OSError):
+                seen["sockets_refused"] += 1      # refused by the app, or closed at the front door (its limit)
                 await asyncio.sleep(0.2)
             except websockets.exceptions.ConnectionClosed:
                 seen["sockets_closed"] += 1
 
-    await asyncio.gather(posts(), *[flood() for _ in range(sockets)])
+    host, port = base_url.split("//")[1].split(":")
+    await asyncio.gather(posts(), *[flood() for _ in range(sockets)],
+                         _front_door_attacks(host, int(port), stop, seen))
     return seen
 
 

@@ -94,18 +94,16 @@ def _serve(runtime, host: str, port: int, status_every: float, on_ready=lambda: 
     """Run the app until Ctrl-C, printing a status line every `status_every` seconds and a summary at the end."""
     import uvicorn
 
+    from gamma_coop.study.frontdoor import uvicorn_config
     from gamma_coop.study.server import create_app
     app = create_app(runtime)
     # What is loaded by now (JAX, the compiled agents, the app) lives as long as the server: frozen out of the
     # collector's sight, a full collection scans only what the games allocate (otherwise a pause of many ms)
     gc.collect()
     gc.freeze()
-    # State messages are a few hundred bytes: compressing each for every client costs the loop more than it saves.
-    # Frequent pings find a socket whose network is gone (no close) within seconds: its seat is then absent.
-    study = runtime.config.study
-    server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning", ws_max_size=64 * 1024,
-                                           ws_ping_interval=study.ping_interval_s, ws_ping_timeout=study.ping_timeout_s,
-                                           ws_per_message_deflate=False))
+    # the front door's limits (study.frontdoor); state messages are a few hundred bytes: compressing each for every
+    # client costs the loop more than it saves; frequent pings find a socket whose network is gone (no close)
+    server = uvicorn.Server(uvicorn_config(app, host, port, runtime.config.study))
     logging.getLogger("uvicorn.error").addFilter(_without_client_tracebacks)
     started = time.monotonic()
 
@@ -260,7 +258,8 @@ def bench_study(games: int = typer.Option(20, min=1, help="concurrent scripted p
                 agent: str = typer.Option("untrained", help="'untrained' (the paper's CNN + GRU at its random "
                                           "initialisation) or an agent source"),
                 hostile: bool = typer.Option(False, "--hostile", help="one hostile client beside the games: "
-                                             "endless 100 MB chunked bodies and a flood on 6 websockets")):
+                                             "endless 100 MB chunked bodies, a flood on 6 websockets, 1 MB headers, "
+                                             "100 never-finished headers, bursts of 600 connections")):
     """Concurrent scripted participants over loopback: tick interval p50/p99 against the target, lost steps."""
     _need_study_extra()
     from gamma_coop.study.bench import run_bench
@@ -286,6 +285,11 @@ def bench_study(games: int = typer.Option(20, min=1, help="concurrent scripted p
         table.add_row("hostile: chunked 100 MB bodies cut off", f"{h['posts_cut_off']}/{h['posts']}", "all")
         table.add_row("hostile: flood sockets closed / refused", f"{h['sockets_closed']} / {h['sockets_refused']} "
                       f"of {h['sockets_opened'] + h['sockets_refused']} tries ({h['messages']:,} messages)", "")
+        table.add_row("hostile: 1 MB headers refused", f"{h['huge_headers_refused']}/{h['huge_headers']}", "all")
+        table.add_row("hostile: never-finished headers closed", f"{h['slow_headers_closed']} of {h['slow_headers']}",
+                      "after the header timeout")
+        table.add_row("hostile: flood connections closed on arrival",
+                      f"{h['flood_closed_on_arrival']} of {h['flood_connections']}", "those past the limit")
     console.print(table)
     console.print(f"load average before {r.load_before[0]:.2f}, after {r.load_after[0]:.2f}; busiest processes: "
                   + "; ".join(r.other_processes))

@@ -56,6 +56,11 @@ class StudySettings(_Strict):
     max_absent_share: float = Field(0.25, ge=0, le=1)
     ping_interval_s: float = Field(1.0, gt=0, le=60)  # websocket pings: a socket whose network is gone (no close)
     ping_timeout_s: float = Field(2.0, gt=0, le=60)   # is closed this long after an unanswered ping
+    # the HTTP front door (study.frontdoor): request line + headers size and time, open connections, live games
+    max_header_kb: int = Field(16, ge=1, le=1024)
+    header_timeout_s: float = Field(10.0, gt=0, le=300)
+    max_connections: int = Field(400, ge=2)   # websockets included: two per live game leaves room
+    max_live_games: int = Field(100, ge=1)   # past it new rounds (and new participants) are told to come back later
 
 
 class AgentSpec(_Strict):

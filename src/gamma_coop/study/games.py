@@ -26,6 +26,7 @@ from gamma_coop.study.pool import AgentPool
 from gamma_coop.study.storage import (COMPLETE, INCOMPLETE, RUNNING, SKIPPED, Database, GameRecord, Participant,
                                       Recorder, state_to_json)
 
+STUDY_FULL = "the study is full right now: please come back in a few minutes and reload this page"
 # Game n ticks at phase frac(n x this) of the tick period: any number of consecutive games spread nearly evenly
 GOLDEN_FRACTION = (5 ** 0.5 - 1) / 2
 
@@ -93,6 +94,13 @@ class Games:
     def start(self) -> None:
         self.recorder = Recorder(self.db)
 
+    def live_games(self) -> int:
+        return len({id(g) for g in self.live.values()})
+
+    def full(self) -> bool:
+        """As many games live as the study allows (`max_live_games`): a new round waits until one ends."""
+        return self.live_games() >= self.config.study.max_live_games
+
     async def shutdown(self) -> None:
         """Stop every game (recorded as incomplete), refuse the waiting, write what is queued, stop the threads."""
         for live in list(self.live.values()):
@@ -110,6 +118,8 @@ class Games:
         if live is None:
             if self.finished_step.get(participant.id, -1) >= participant.step:
                 raise GameRefused("this round is over; reload the page to go on")
+            if self.full():
+                raise GameRefused(STUDY_FULL)
             step = participant_steps(self.config, participant)[participant.step]
             if not step.is_game:
                 raise GameRefused(f"the current page is a {step.kind}, not a game")
@@ -338,6 +348,6 @@ class Games:
                   + (f", database write failures {recorder.write_errors} (retried)" if recorder.write_errors else "")
                   + (", DATABASE REFUSING WRITES NOW" if recorder.failing else "")
                   + (f", BATCHES LOST {recorder.batches_lost}" if recorder.batches_lost else "")) if recorder else ""
-        return (f"live games {len({id(g) for g in self.live.values()})}, waiting {len(self.lobby)}; "
+        return (f"live games {self.live_games()}, waiting {len(self.lobby)}; "
                 f"complete {c[COMPLETE]}, incomplete {c[INCOMPLETE]}, skipped {c['skipped']}; {ticks}; "
                 f"agent late steps {c['agent_late_steps']}; rejected messages {c['rejected_messages']}{writes}")

@@ -45,10 +45,16 @@ class Participants:
             p.order = [[c.agent, c.layout] for c in protocol.conditions_for(self.config, p.id - 1)]
         return p
 
-    def join(self, external_id: Optional[str]) -> Participant:
-        """Self-enrolment (`/join`), if the study is open to it."""
+    def check_join(self, external_id: Optional[str]) -> None:
+        """Whether `join` would take this external id (the enrolment form refuses it before showing itself)."""
         if not self.config.study.open_enrollment:
             raise EnrollmentClosed()
+        if external_id is not None and not _EXTERNAL_ID.fullmatch(external_id):
+            raise BadExternalId()
+
+    def join(self, external_id: Optional[str]) -> Participant:
+        """Self-enrolment (`POST /join`), if the study is open to it."""
+        self.check_join(external_id)
         return self.invite(external_id)
 
     def invite(self, external_id: Optional[str]) -> Participant:

@@ -24,10 +24,11 @@ import time
 from importlib import resources
 from pathlib import Path
 from typing import Optional, Union
+from urllib.parse import parse_qs, urlsplit
 
 from fastapi import FastAPI, Header, HTTPException, Request, WebSocket, WebSocketDisconnect
 from fastapi.exception_handlers import http_exception_handler
-from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, PlainTextResponse, RedirectResponse, Response
 from pydantic import BaseModel
 from sqlalchemy import func, select
 from starlette.background import BackgroundTask
@@ -35,7 +36,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from gamma_coop.study.config import StudyConfig
 from gamma_coop.study.errors import StudyError
-from gamma_coop.study.games import Games, LiveGame
+from gamma_coop.study.games import STUDY_FULL, Games, LiveGame
 from gamma_coop.study.messages import BadMessage, Outbox, RateLimit, parse_client_message
 from gamma_coop.study.participants import Participants
 from gamma_coop.study.pool import AgentPool
@@ -46,6 +47,8 @@ log = logging.getLogger("gamma_coop.study")
 MAX_BODY_BYTES = 64 * 1024
 CONTENT_SECURITY_POLICY = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
                            "connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'")
+BODYLESS_POSTS = {"/api/admin/invite"}  # POST routes whose input is the query string only
+JOIN_COOKIE = "gamma_join"  # the enrolment form's double-submit token
 FLOOD_MESSAGES = 200    # messages refused in a row by the rate limit, after which a socket is closed
 FLOOD_COOLDOWN_SHARE = 0.5  # ... and its session may not open another one for this share of the abandon limit
 #                             (no reconnect storm, and the page is back before its round is abandoned)
@@ -98,6 +101,19 @@ class SubmitBody(BaseModel):
     answers: dict[str, Union[bool, int, str, None]] = {}
 
 
+def _carries_body(request: Request) -> bool:
+    return request.headers.get("content-length", "0") not in ("", "0") or "transfer-encoding" in request.headers
+
+
+def same_origin(headers, opaque_ok: bool = False) -> bool:
+    """A browser names the page that opened a request (Origin): it must be one of ours, served at this Host.
+    Clients that send no Origin are not browsers, which a page of another site could steer. `opaque_ok`: an
+    Origin of "null" is let through to the checks after it (our pages' no-referrer policy makes a browser send
+    "null" with their form POSTs)."""
+    origin = headers.get("origin")
+    return origin is None or (opaque_ok and origin == "null") or urlsplit(origin).netloc == headers.get("host")
+
+
 def create_app(runtime: Runtime) -> FastAPI:
     participants, games = runtime.participants, runtime.games
 
@@ -125,7 +141,12 @@ def create_app(runtime: Runtime) -> FastAPI:
 
     @app.middleware("http")
     async def safe_headers(request: Request, call_next):
-        response = await call_next(request)
+        if _carries_body(request) and (request.method in ("GET", "HEAD") or request.url.path in BODYLESS_POSTS):
+            # a route that reads no body would otherwise have the server read and discard it after answering
+            response = PlainTextResponse("this request takes no body", status_code=413,
+                                         headers={"Connection": "close"})
+        else:
+            response = await call_next(request)
         response.headers["X-Content-Type-Options"] = "nosniff"
         response.headers["Referrer-Policy"] = "no-referrer"  # session tokens are in the URL
         # the pages load only their own scripts and styles: an injected <script> or inline handler does not run,
@@ -152,8 +173,27 @@ def create_app(runtime: Runtime) -> FastAPI:
         return HTMLResponse(page.replace("Overcooked study", html.escape(runtime.config.study.title)))
 
     @app.get("/join")
-    def join(pid: Optional[str] = None):
-        return RedirectResponse(f"/s/{participants.join(pid).token}", status_code=303)
+    def join_page(pid: Optional[str] = None):
+        """The enrolment form. A GET enrols nobody: an <img>, a link preview or a prefetch creates no participant.
+        The form carries a token that must come back with the POST beside the same token in a SameSite cookie,
+        which a page of another site cannot read or send (a double-submit token)."""
+        participants.check_join(pid)
+        csrf = secrets.token_urlsafe(24)
+        page = (STATIC / "join.html").read_text().replace("Overcooked study", html.escape(runtime.config.study.title))
+        response = HTMLResponse(page.replace("{{pid}}", html.escape(pid or "")).replace("{{csrf}}", csrf))
+        response.set_cookie(JOIN_COOKIE, csrf, max_age=3600, path="/join", httponly=True, samesite="strict")
+        return response
+
+    @app.post("/join")
+    async def join(request: Request):
+        form = parse_qs((await request.body()).decode("utf-8", "replace"), max_num_fields=4)
+        csrf, cookie = form.get("csrf", [""])[0], request.cookies.get(JOIN_COOKIE, "")
+        if games.full():
+            raise HTTPException(503, STUDY_FULL)
+        forged = not csrf or not secrets.compare_digest(csrf.encode(), cookie.encode())
+        if forged or not same_origin(request.headers, opaque_ok=True):
+            raise HTTPException(403, "this form did not come from the study's own page: open the study's link again")
+        return RedirectResponse(f"/s/{participants.join(form.get('pid', [''])[0] or None).token}", status_code=303)
 
     @app.get("/s/{token}")
     def session_page(token: str):
@@ -186,6 +226,9 @@ def create_app(runtime: Runtime) -> FastAPI:
 
     @app.websocket("/ws/{token}")
     async def game_socket(ws: WebSocket, token: str):
+        if not same_origin(ws.headers):  # a page of another site opening a participant's socket
+            await ws.close(code=4403, reason="cross-origin socket refused")
+            return
         if cooling_down(token):  # refused before any other work
             await ws.close(code=SLOW_DOWN, reason=COOLING_DOWN)
             return
