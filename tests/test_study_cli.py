@@ -131,6 +131,10 @@ def test_bad_databases_and_outputs_are_one_error_line_each(played, tmp_path):
              (serve_with("notaurl"), "is not a database URL"),
              (serve_with(f"sqlite:///{tmp_path}"), "cannot be used as the study database"),
              (serve_with(f"sqlite:///{garbage}"), "file is not a database"),
+             # a folder no one may write in, and a missing parent under it (/proc: refused even to root, who may
+             # write in any read-only folder of its own)
+             (serve_with("sqlite:////proc/study.db"), "cannot be used as the study database"),
+             (serve_with("sqlite:////proc/nope/study.db"), "cannot be used as the study database"),
              (["study", "export", "--db", "notaurl", "--out", str(tmp_path / "x.npz")], "is not a database URL"),
              (["study", "export", "--db", f"sqlite:///{garbage}", "--out", str(tmp_path / "x.npz")],
               "file is not a database"),
@@ -142,3 +146,22 @@ def test_bad_databases_and_outputs_are_one_error_line_each(played, tmp_path):
         r = runner.invoke(app, args)
         assert r.exit_code == 2 and message in r.output, (args, r.output, r.exception)
         assert "Traceback" not in r.output and isinstance(r.exception, SystemExit), args
+
+
+def test_export_leaves_out_a_damaged_game_names_it_and_exports_the_rest(played, tmp_path):
+    import shutil
+
+    from sqlalchemy import delete, select
+
+    from gamma_coop.study.storage import Database, GameRecord, StepRow
+    url, folder = played
+    copy = tmp_path / "damaged.db"
+    shutil.copy(url.removeprefix("sqlite:///"), copy)
+    db = Database(f"sqlite:///{copy}")
+    with db.session.begin() as s:
+        damaged = s.scalars(select(GameRecord.id).where(GameRecord.status == "complete")).first()
+        s.execute(delete(StepRow).where(StepRow.game_id == damaged, StepRow.t == 5))
+    db.close()
+    r = runner.invoke(app, ["study", "export", "--db", f"sqlite:///{copy}", "--out", str(tmp_path / "x.npz")])
+    assert r.exit_code == 0 and "Traceback" not in r.output, r.output
+    assert f"game {damaged}: steps 5 are missing" in r.output and "7 games" in r.output and "1 damaged" in r.output
