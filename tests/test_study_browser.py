@@ -67,8 +67,7 @@ def test_a_participant_goes_through_the_whole_study(tmp_path, browser):
     with ServerProcess(_toml(data, tmp_path / "study.toml")) as server:
         page = browser.new_page()
         page.goto(f"{server.url}/")
-        page.click("#start")                                     # the landing page's link: the enrolment form
-        page.click("#begin")                                     # its POST enrols
+        page.click("#begin")                                     # the landing page's form: its POST enrols
         page.wait_for_selector("text=You agree to play.")
         page.click("#continue")                                  # consent not ticked: refused
         page.wait_for_selector("text=please answer: I have read")

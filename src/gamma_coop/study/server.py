@@ -168,18 +168,15 @@ def create_app(runtime: Runtime) -> FastAPI:
         return {"ok": True, "live_games": len(runtime.live)}
 
     @app.get("/")
-    def landing():
-        page = (STATIC / "landing.html").read_text()
-        return HTMLResponse(page.replace("Overcooked study", html.escape(runtime.config.study.title)))
-
     @app.get("/join")
     def join_page(pid: Optional[str] = None):
-        """The enrolment form. A GET enrols nobody: an <img>, a link preview or a prefetch creates no participant.
+        """The landing page and its enrolment form (a panel's link: /join?pid=ID). A GET enrols nobody: an <img>, a link preview or a prefetch creates no participant.
         The form carries a token that must come back with the POST beside the same token in a SameSite cookie,
         which a page of another site cannot read or send (a double-submit token)."""
         participants.check_join(pid)
         csrf = secrets.token_urlsafe(24)
-        page = (STATIC / "join.html").read_text().replace("Overcooked study", html.escape(runtime.config.study.title))
+        title = html.escape(runtime.config.study.title)
+        page = (STATIC / "landing.html").read_text().replace("Overcooked study", title)
         response = HTMLResponse(page.replace("{{pid}}", html.escape(pid or "")).replace("{{csrf}}", csrf))
         response.set_cookie(JOIN_COOKIE, csrf, max_age=3600, path="/join", httponly=True, samesite="strict")
         return response
