@@ -1,6 +1,7 @@
 #!/bin/bash
 # Stage 2 of results/replicated/PLAN.md, from the frozen worktree (/work/frozen at 5361076), resumable: rerun as is.
 cd /work/main && . .venv/bin/activate
+[ -d /work/frozen ] || git worktree add --detach /work/frozen 5361076   # the code stage 2 runs, fixed
 export PYTHONPATH=/work/frozen/src
 S=runs/replicated/stage2
 mkdir -p $S
