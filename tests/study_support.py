@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 from sqlalchemy import select
@@ -66,8 +65,8 @@ def join(client, pid: str | None = "p1") -> str:
     `client`: a TestClient or an httpx.Client (both keep the form's cookie)."""
     page = client.get("/join", params={"pid": pid} if pid is not None else {})
     assert page.status_code == 200, page.text
-    csrf = re.search(r'name="csrf" value="([^"]+)"', page.text).group(1)
-    response = client.post("/join", data={"pid": pid or "", "csrf": csrf}, follow_redirects=False)
+    from gamma_coop.study.bench import form_token
+    response = client.post("/join", data={"pid": pid or "", "csrf": form_token(page.text)}, follow_redirects=False)
     assert response.status_code == 303, response.text
     return response.headers["location"].rsplit("/", 1)[-1]
 

@@ -137,11 +137,9 @@ def _raw_socket(url: str, token: str):
     """A websocket opened by hand (handshake only): the test then sends what no library would, or nothing."""
     import base64
     import os
-    import socket
-    host, port = url.split("//")[1].split(":")
-    sock = socket.create_connection((host, int(port)), timeout=10)
+    sock = _raw(url)
     key = base64.b64encode(os.urandom(16)).decode()
-    sock.sendall((f"GET /ws/{token} HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\n"
+    sock.sendall((f"GET /ws/{token} HTTP/1.1\r\nHost: {url.split('//')[1]}\r\nUpgrade: websocket\r\n"
                   f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
     assert b" 101 " in sock.recv(4096).split(b"\r\n")[0]
     return sock

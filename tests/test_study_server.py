@@ -2,7 +2,6 @@
 websocket messages validated without disturbing the game; human-human pairing; abandoned games."""
 
 import json
-import re
 import threading
 from pathlib import Path
 import time
@@ -15,6 +14,7 @@ warnings.filterwarnings("ignore", message="Using `httpx` with `starlette.testcli
 from fastapi.testclient import TestClient  # noqa: E402
 
 from gamma_coop.data import load_trajectories  # noqa: E402
+from gamma_coop.study.bench import form_token  # noqa: E402
 from gamma_coop.study.export import check_replay, export_games  # noqa: E402
 from gamma_coop.study.messages import BadMessage, RateLimit, parse_client_message  # noqa: E402
 from gamma_coop.study.server import create_app  # noqa: E402
@@ -352,7 +352,7 @@ def test_one_participant_per_panel_id_even_when_joins_race(client):
     """Begin pressed eight times at once (a double click, two tabs of one form): one participant."""
     tokens = []
     form = client.get("/join", params={"pid": "panel-42"}).text
-    csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
+    csrf = form_token(form)
 
     def join():
         response = client.post("/join", data={"pid": "panel-42", "csrf": csrf}, follow_redirects=False)
@@ -380,7 +380,7 @@ def test_enrolment_takes_a_post_from_its_own_form_only_and_sockets_from_its_own_
     for _ in range(5):
         assert client.get("/join").status_code == 200
     form = client.get("/join", params={"pid": "site-a"}).text
-    csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
+    csrf = form_token(form)
     assert client.post("/join", data={"pid": "site-a"}, follow_redirects=False).status_code == 403
     assert client.post("/join", data={"pid": "site-a", "csrf": csrf + "x"}, follow_redirects=False).status_code == 403
     assert client.post("/join", data={"pid": "site-a", "csrf": csrf}, headers={"Origin": "https://evil.example"},
@@ -458,7 +458,7 @@ def test_past_max_live_games_a_new_round_and_a_new_participant_are_told_to_come_
                 refusal = waiting.receive_json()
             assert refusal["type"] == "error" and "full" in refusal["error"]
             form = client.get("/join", params={"pid": "third"}).text
-            csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
+            csrf = form_token(form)
             full = client.post("/join", data={"pid": "third", "csrf": csrf}, follow_redirects=False)
             assert full.status_code == 503 and "full" in full.json()["detail"]
             for live in list(runtime.live.values()):

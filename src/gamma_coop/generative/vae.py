@@ -264,8 +264,8 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     console = console or Console(stderr=True)
     if (out / MANIFEST).exists() and not resume:
         raise CheckpointError(f"{out} already holds a VAE; choose another directory (or --resume to reuse it)")
-    if seqs.absent_note(source):
-        console.print(seqs.absent_note(source))
+    if note := seqs.absent_note(source):
+        console.print(note)
     rng = np.random.default_rng(cfg.seed)
     train_rows, val_rows = split_rows(len(seqs), cfg.val_fraction, rng)
     val_all = covering_windows(seqs, cfg.chunk, val_rows)

@@ -139,8 +139,8 @@ def fit_bc(trajectories, source: str, out: Path, *, seed: int = 0, max_epochs: i
     if (out / MANIFEST).exists() and not resume:
         raise CheckpointError(f"{out} already holds an artifact ({MANIFEST}); choose another directory")
     seqs = to_sequences(trajectories)
-    if seqs.absent_note(source) and console is not None:
-        console.print(seqs.absent_note(source))
+    if (note := seqs.absent_note(source)) and console is not None:
+        console.print(note)
     cfg = BCConfig(max_epochs=max_epochs, unstuck_steps=unstuck_steps, seed=seed)
     obs, actions, sequence = bc_samples(seqs, cfg.obs)
     try:

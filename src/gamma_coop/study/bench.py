@@ -126,11 +126,15 @@ def untrained_population(folder: Path, layout: str, net: dict = PAPER_NET) -> Pa
                            horizon=env.horizon, net=net, members=[member], params=params, config={})
 
 
+def form_token(page: str) -> str:
+    """The double-submit token of an enrolment form page (what its Begin button sends back)."""
+    return re.search(r'name="csrf" value="([^"]+)"', page).group(1)
+
+
 async def enrol(http, pid: str) -> str:
     """As a participant's browser: the enrolment form (GET /join), then Begin (its POST); the session token."""
     form = (await http.get("/join", params={"pid": pid})).text
-    csrf = re.search(r'name="csrf" value="([^"]+)"', form).group(1)
-    response = await http.post("/join", data={"pid": pid, "csrf": csrf})
+    response = await http.post("/join", data={"pid": pid, "csrf": form_token(form)})
     return response.headers["location"].rsplit("/", 1)[-1]
 
 

@@ -39,7 +39,7 @@ class _Refusals:
         self.count += 1
         now = time.monotonic()
         if now - self.logged_at >= self.every_s:
-            log.warning("%d connections closed on arrival: %d were open, the limit", self.count, limit)
+            log.warning("%d connections closed on arrival: %d were open already (the limit)", self.count, limit)
             self.count, self.logged_at = 0, now
 
 

@@ -263,9 +263,10 @@ class Games:
         try:
             await self._wait_countdown(live)
             await game.run(after_tick=lambda g: self._after_tick(live, abandon_after))
-            absent = live.absent_beyond(self.config.study.max_absent_share)
-            status = COMPLETE if game.done and not absent else INCOMPLETE
         finally:
+            absent = live.absent_beyond(self.config.study.max_absent_share)
+            if game.done and not absent:
+                status = COMPLETE
             advance = humans if status == COMPLETE else []
             for pid, step, *_ in advance:
                 self.finished_step[pid] = step
@@ -284,8 +285,8 @@ class Games:
                         del self.live[pid]
                 self.counts[status] += 1
                 self.counts["agent_late_steps"] += game.agent_late_steps
-                reason = "absent" if live.absent_beyond(self.config.study.max_absent_share) else None
-                live.broadcast({"type": "end", "status": status, "score": game.score, "reason": reason})
+                live.broadcast({"type": "end", "status": status, "score": game.score,
+                                "reason": "absent" if absent else None})
 
     async def _saved(self, live: LiveGame, done: concurrent.futures.Future) -> None:
         """Wait for a commit, telling the players the game is saving while the database refuses it."""

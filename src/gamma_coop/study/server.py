@@ -170,8 +170,8 @@ def create_app(runtime: Runtime) -> FastAPI:
     @app.get("/")
     @app.get("/join")
     def join_page(pid: Optional[str] = None):
-        """The landing page and its enrolment form (a panel's link: /join?pid=ID). A GET enrols nobody: an <img>, a link preview or a prefetch creates no participant.
-        The form carries a token that must come back with the POST beside the same token in a SameSite cookie,
+        """The landing page and its enrolment form (a panel's link: /join?pid=ID). A GET enrols nobody: an <img>, a
+        link preview or a prefetch creates no participant. The form carries a token that must come back with the POST beside the same token in a SameSite cookie,
         which a page of another site cannot read or send (a double-submit token)."""
         participants.check_join(pid)
         csrf = secrets.token_urlsafe(24)
