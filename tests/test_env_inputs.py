@@ -1,5 +1,6 @@
 """The env at its API boundary: the constructor refuses arguments it would misread (a horizon of 0, -5 or 2.5, a
-layout that is not one); eager calls refuse actions that are not two integers in 0..5 (which the jitted step would
+layout that is not one); a state of another layout is refused by step and both observation builders, eagerly
+and under jit; eager calls refuse actions that are not two integers in 0..5 (which the jitted step would
 misread: -1 as an orientation, 6 and 7 as no-ops), and the jitted path stays as it was."""
 
 import jax
@@ -29,6 +30,14 @@ def test_eager_step_refuses_actions_outside_the_action_space(actions):
     env = Overcooked("cramped_room")
     with pytest.raises(ValueError, match="two integers in 0..5"):
         env.step(None, env.initial_state(), actions)
+
+
+def test_a_state_of_another_layout_is_refused_with_a_clear_error():
+    env, other = Overcooked("cramped_room"), Overcooked("coordination_ring").initial_state()
+    calls = [lambda s: env.step(None, s, [0, 0]), env.lossless_obs, env.featurized_obs]
+    for call in calls + [jax.jit(c) for c in calls]:
+        with pytest.raises(ValueError, match="25 grid cells but cramped_room has 20: a state of another layout"):
+            call(other)
 
 
 def test_valid_actions_step_the_same_eagerly_and_under_jit():

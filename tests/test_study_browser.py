@@ -167,3 +167,29 @@ def test_a_dropped_connection_is_retried_and_the_participant_is_told(tmp_path, b
         server.kill()
     statuses = sorted(g.status for g in database_rows(f"sqlite:///{tmp_path / 'study.db'}")["games"])
     assert statuses == ["incomplete", "running"]               # the first cut, the second being played
+
+
+def test_a_page_closed_for_flooding_waits_out_the_cool_down_and_plays_on(tmp_path, browser):
+    """Key presses far over the session's message rate close the socket with 4430 (too many messages): the page
+    says so, retries through the cool-down (half the abandon limit) and is put back into the same round, which
+    plays on to its end. Before the page retried on 4430, it stopped at the close and the round was abandoned."""
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=300, countdown_s=0, max_messages_per_s=0.1,
+                      abandon_after_s=6.0, max_absent_share=0.9)
+    for key in ("consent", "instructions", "practice", "attention", "final"):
+        data.pop(key)
+    data["rounds"].update(agents=["random"], survey=False)
+    with ServerProcess(_toml(data, tmp_path / "study.toml")) as server:
+        page = browser.new_page(bypass_csp=True)  # wait_for_function's string predicates need eval (see above)
+        page.goto(f"{server.url}/join?pid=flooder")
+        page.click("#begin")
+        page.wait_for_selector("canvas#game")
+        for i in range(600):                      # distinct key presses: each one is a message
+            page.keyboard.press(KEYS[i % 4])
+            if i % 50 == 49 and "Too many key presses" in page.inner_text("#status"):
+                break
+        assert "Too many key presses: reconnecting" in page.inner_text("#status")
+        page.wait_for_function("document.getElementById('status').textContent.includes('Reconnected: the round "
+                               "goes on')", timeout=20_000)
+        page.wait_for_selector("#completion-code", timeout=30_000)
+    (game,) = database_rows(f"sqlite:///{tmp_path / 'study.db'}")["games"]
+    assert game.status == COMPLETE

@@ -150,6 +150,14 @@ class Overcooked:
             problems.append("both players on one cell")
         return problems
 
+    def check_layout(self, state: State) -> None:
+        """Refuse a state of another layout (its grids have another number of cells), which would otherwise fail
+        deep inside as a broadcasting error. Shapes are known while tracing, so this costs nothing under jit."""
+        cells = np.shape(state.obj)[-1:]
+        if cells != (self.num_cells,):
+            raise ValueError(f"the state has {cells[0] if cells else 0} grid cells but {self.layout.name} has "
+                             f"{self.num_cells}: a state of another layout")
+
     def state_problems(self, state: State) -> list[str]:
         """Why `state` (concrete, unbatched) cannot be a state of this game: shapes, positions, orientations,
         objects, soups (empty: it can). For data read from files; play never makes such states."""
@@ -212,6 +220,7 @@ class Overcooked:
         0..5 per player. Called eagerly, anything else is refused with a ValueError (`check_actions`); under
         jit the values are not known while tracing, so there nothing is checked and nothing is slowed."""
         del key
+        self.check_layout(state)
         check_actions(actions)
         actions = jnp.asarray(actions, jnp.int32)
         cells = jnp.arange(self.num_cells)
@@ -343,6 +352,7 @@ class Overcooked:
 
     def lossless_obs(self, state: State) -> jax.Array:
         """[2, W, H, 26] per-player grids, equal to overcooked_ai's `lossless_state_encoding`."""
+        self.check_layout(state)
         n = self.num_cells
         dtype = self.obs_dtype
         on_grid = state.obj
@@ -381,6 +391,7 @@ class Overcooked:
 
     def featurized_obs(self, state: State) -> jax.Array:
         """[2, 96] float32 per-player features, equal to overcooked_ai's `featurize_state` (NO_COUNTERS_PARAMS)."""
+        self.check_layout(state)
         in_pot = self._is_pot & (state.obj == SOUP)
         idle = state.tick < 0
         cook_time = self.cook_time(state.soup)
