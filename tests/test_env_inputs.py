@@ -53,12 +53,13 @@ def test_valid_actions_step_the_same_eagerly_and_under_jit():
 @pytest.mark.parametrize("bad", [np.nan, np.inf])
 def test_a_population_whose_params_are_not_finite_is_refused_at_load(tmp_path, bad):
     from factories import tiny_population
+    from study_support import write_config
     from typer.testing import CliRunner
 
     from gamma_coop.artifacts import CheckpointError, read_checkpoint, save_checkpoint
     from gamma_coop.cli import app
     from gamma_coop.partners.population import PARAMS, load_population
-    path = tiny_population(tmp_path / "pop")
+    path = tiny_population(tmp_path / "runs" / "pop")  # under the study's agent roots (its folder's runs/)
     good = load_population(path)
     meta = read_checkpoint(path / PARAMS)[0]
     damaged = jax.tree.map(lambda x: np.asarray(x).copy(), good.params)
@@ -69,3 +70,8 @@ def test_a_population_whose_params_are_not_finite_is_refused_at_load(tmp_path, b
         load_population(path)
     r = CliRunner().invoke(app, ["eval", "--a", str(path), "--b", "scripted:random", "--episodes", "2"])
     assert r.exit_code == 2 and "NaN or infinite" in r.output and "Traceback" not in r.output
+    config = write_config(tmp_path)                       # a study that would serve it
+    config.write_text(config.read_text().replace('"scripted:random"', f'"population:{path}"'))
+    assert f"population:{path}" in config.read_text()
+    r = CliRunner().invoke(app, ["study", "serve", "--config", str(config), "--port", "8798"])
+    assert r.exit_code == 2 and "NaN or infinite" in r.output and "Traceback" not in r.output, r.output
