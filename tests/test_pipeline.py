@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from gamma_coop import tblog
 from gamma_coop.cli import app
 from gamma_coop.evaluation.report import write_report
 from gamma_coop.pipeline import METHODS, PipelineError, RunConfig, run_pipeline
@@ -38,6 +39,9 @@ def test_tiny_pipeline_end_to_end(tmp_path):
     assert set(results["coverage"]["fcp"]["references"]) == {"H_heldout", "H_human"}
     assert "Novelty" in html and "(exploitable)" in html
     assert not results["cached_stages"]
+    if tblog.available():  # the test extra installs it; the other case is test_tblog's
+        from test_tblog import check_tiny_run_scalars
+        check_tiny_run_scalars(tmp_path, TINY["vae_epochs"])
 
     again = run_pipeline(cfg, tmp_path)  # everything is kept
     assert set(again["cached_stages"]) == set(again["stages"])

@@ -22,6 +22,7 @@ from gamma_coop.partners.rollout import Agent, play
 from gamma_coop.progress import track
 from gamma_coop.rl.loop import load_snapshot
 from gamma_coop.sources import population_partner
+from gamma_coop.tblog import EventLog
 
 EVALUATION = "evaluation.json"
 
@@ -76,5 +77,10 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
                  for k in range(rounds)]
             final[name] = np.mean(r, 0).tolist()
         update("final")
+    if snapshots:  # a Cooperator trained here: its curves beside its training curves, per seed
+        events = EventLog(Path(path) / "train")
+        events.write((f"run{r}", f"evaluation/{name}", returns[r], steps) for name in evaluators
+                     for steps, returns in zip(curve["env_steps"], curve[name]) for r in range(seeds))
+        events.close()
     return {"final": final, "curve": curve, "episodes": rounds * curve_episodes, "curve_episodes": curve_episodes,
             "members": [m.id for m in pop.members]}

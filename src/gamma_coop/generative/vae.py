@@ -278,8 +278,9 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     state = {"params": params, "opt_state": opt.init(params),
              "kept": [params] * len(cfg.kl_targets)}  # per target: the model selected so far
     run = ResumableRun(out, {"config": cfg.to_dict(), "data": seqs.fingerprint(source)}, resume=resume,
-                       what="VAE run", counter="epoch")
+                       what="VAE run", counter="epoch", tag="vae")
     state, history, start = run.restore(state)
+    served = cfg.kl_targets.index(cfg.kl_target)
 
     train_step = make_train_step(cfg.net, opt)
     t0 = time.perf_counter()
@@ -303,6 +304,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
             chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets,
                                    band=cfg.selection_band)
             state["kept"] = [state["params"] if c == epoch else kept for c, kept in zip(chosen, state["kept"])]
+            history[-1]["served_epoch"] = chosen[served]  # the epoch the run would serve if it ended here
             run.save(state, history, epoch + 1)
             update(f"beta {beta:.3g}  val ll/step {val['ll']:.3f}  KL {val['kl']:.1f}  acc {val['accuracy']:.3f}")
 
@@ -311,7 +313,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
     selection = [{"kl_target": t, "epoch": c, **({k: history[c][f"val_{k}"] for k in ("ll", "kl", "accuracy")}
                                                  if c is not None else {})}
                  for t, c in zip(cfg.kl_targets, chosen)]
-    served = cfg.kl_targets.index(cfg.kl_target)
+    run.close()
     if chosen[served] is None:
         raise CheckpointError(f"no epoch reached a validation KL under the target {cfg.kl_target} "
                               f"(lowest {min(h['val_kl'] for h in history):.1f}); train longer or pick a larger "

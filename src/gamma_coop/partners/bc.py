@@ -148,10 +148,11 @@ def fit_bc(trajectories, source: str, out: Path, *, seed: int = 0, max_epochs: i
     except ValueError as err:
         raise ValueError(f"{source}: {err}") from None
     run = ResumableRun(out, {"config": dataclasses.asdict(cfg), "data": seqs.fingerprint(source)}, resume=resume,
-                       what="BC run", counter="epoch")
+                       what="BC run", counter="epoch", tag="bc")
     with track(f"bc {seqs.env.layout.name}", cfg.max_epochs, "epochs", console=console) as update:
         result = train_bc(obs, actions, is_val, cfg, run=run,
                           progress=lambda h: update(f"val loss {h['val_loss']:.3f} acc {h['val_accuracy']:.3f}"))
+    run.close()
     save_bc(out, result, cfg, seqs, source)
     return result
 

@@ -65,7 +65,8 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
     run_dir = Path(run_dir)
     kind_names = [k.name for k in trainer.scenario.kinds]
     train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))
-    run = ResumableRun(run_dir, config, resume=resume, what="training run", counter="call", csv_rows=_csv_rows)
+    run = ResumableRun(run_dir, config, resume=resume, what="training run", counter="call", csv_rows=_csv_rows,
+                       scalars=call_scalars)
     runner, history, start_call = run.restore(init_runs(trainer, keys, partner_params))
     snap_dir = run_dir / "snapshots"
     if snapshot_every and start_call == 0:
@@ -90,6 +91,7 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
             stats = (f"steps {rows[0]['env_steps']:,}  {rate:,.0f} steps/s  "
                      f"return {np.mean(returns):.1f} (max {np.max(returns):.1f})")
             update(stats)
+    run.close()
     snapshots = sorted(snap_dir.glob("*.npz")) if snapshot_every else []
     return RunResult(runner, history, snapshots, time.perf_counter() - t0, start_call)
 
@@ -107,6 +109,27 @@ def _snapshot(snap_dir: Path, call: int, params) -> None:
 
 def load_snapshot(path: Path, template):
     return load_checkpoint(path, template)
+
+
+MAX_PARTNER_TAGS = 32  # a population's members get one curve each; a VAE's many latent partners get none
+PPO_SCALARS = ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance",
+               "shaping_weight")
+
+
+def call_scalars(rows: list[dict]) -> list:
+    """One call's summary rows as TensorBoard scalars, one TensorBoard run per seed (run0, run1, ...), at the env
+    steps trained: episode returns (sparse, shaped, per env kind, per population partner that finished an
+    episode, up to MAX_PARTNER_TAGS of them) and PPO's statistics."""
+    out = []
+    for r, row in enumerate(rows):
+        run, step = f"run{r}", row["env_steps"]
+        out += [(run, "episode/return_sparse", row["return"], step), (run, "episode/return_shaped", row["shaped"], step)]
+        out += [(run, f"episode/{k}", v, step) for k, v in row.items() if k.startswith("return_")]
+        out += [(run, f"ppo/{k}", row[k], step) for k in PPO_SCALARS]
+        if len(row["partner_returns"]) <= MAX_PARTNER_TAGS:
+            out += [(run, f"partners/return_with_{j}", ret, step)
+                    for j, (ret, n) in enumerate(zip(row["partner_returns"], row["partner_episodes"])) if n]
+    return out
 
 
 def _csv_rows(history: list) -> list[dict]:
