@@ -86,7 +86,7 @@ def test_without_tensorboard_training_runs_and_writes_no_event_file(tmp_path, mo
     assert [s for s, _ in events["episode/return_sparse"]] == [int(r["env_steps"]) for r in rows if r["run"] == "1"]
 
 
-def test_a_resumed_run_writes_only_what_it_trains(tmp_path):
+def test_a_resumed_run_writes_only_what_it_trains_and_may_add_a_column(tmp_path):
     from gamma_coop.training import ResumableRun
     state = {"w": np.zeros(3, np.float32)}
 
@@ -101,8 +101,11 @@ def test_a_resumed_run_writes_only_what_it_trains(tmp_path):
     run = new_run()
     _, history, start = run.restore(state)
     assert start == 2
-    history.append({"epoch": 2, "loss": 0.25})
+    history.append({"epoch": 2, "loss": 0.25, "served_epoch": 2})  # a newer version adds a column
     run.save(state, history, 3)
     run.close()
     assert len(list(tmp_path.glob("events.out.tfevents.*"))) == 2
-    assert read_events(tmp_path)["toy/loss"] == [(0, 1.0), (1, 0.5), (2, 0.25)]
+    events = read_events(tmp_path)
+    assert events["toy/loss"] == [(0, 1.0), (1, 0.5), (2, 0.25)] and events["toy/served_epoch"] == [(2, 2.0)]
+    assert (tmp_path / "metrics.csv").read_text().splitlines() == ["epoch,loss,served_epoch", "0,1.0,", "1,0.5,",
+                                                                   "2,0.25,2"]

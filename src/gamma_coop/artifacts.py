@@ -126,10 +126,11 @@ def _artifact_kind(manifest) -> Optional[str]:
 
 
 def atomic_write_csv(path: Path, rows: list[dict]) -> None:
-    """rows (dicts with the same keys, the first row's order) as a CSV file, written atomically."""
+    """rows as a CSV file, written atomically. Columns: every key of any row, in the order first seen (a run
+    resumed from an older version may add a column; its earlier rows leave it empty)."""
     buf = io.StringIO()
     if rows:
-        writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+        writer = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(k for row in rows for k in row)))
         writer.writeheader()
         writer.writerows(rows)
     atomic_write_bytes(path, buf.getvalue().encode())
