@@ -83,3 +83,15 @@ def test_the_game_describes_its_spaces_and_the_adapter_uses_them():
         game.observation_space("pixels")
     adapter = OvercookedParallelEnv("cramped_room", obs="featurized")
     assert adapter.observation_space("agent_0").shape == (96,) and adapter.action_space("agent_0").n == 6
+
+
+def test_cli_bench_cooperator_times_vmapped_seeds_and_projects_a_stage(tmp_path):
+    import json
+    out = tmp_path / "c.json"
+    result = CliRunner().invoke(app, ["bench", "cooperator", "--presets", "quick", "--partners", "population",
+                                      "--seeds", "2", "--stage-steps", "100000", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    (r,) = json.loads(out.read_text())
+    assert (r["seeds"], r["num_envs"], r["stage_steps"]) == (2, 32, 100_000) and 0 < r["rollout_share"] < 1
+    assert r["stage_s"] == pytest.approx(r["compile_s"] + 2 * 100_000 / r["steps_per_s"])
+    assert "projected stage" in result.output

@@ -154,8 +154,14 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
                      paper_envs: Optional[int] = typer.Option(None, min=1, help="envs for the paper network",
                                                               show_default="4 on a CPU, the paper's 200 on a GPU"),
                      calls: int = typer.Option(1, min=1, help="timed PPO updates per measurement"),
+                     seeds: int = typer.Option(1, min=1, help="seeds vmapped in one program, as a Cooperator "
+                                                              "stage trains them (gamma run: the preset's seeds)"),
+                     stage_steps: Optional[int] = typer.Option(None, min=1, help="env steps per seed of the "
+                                                                                 "projected stage",
+                                                               show_default="the preset's Cooperator budget"),
                      json_out: Optional[Path] = JSON_OUT):
-    """Cooperator-training env steps/s (partner inference + PPO) beside the env alone on the same batch."""
+    """Cooperator-training env steps/s (partner inference + PPO) beside the env alone on the same batch, the
+    rollout's share of it, and the projected wall time of a Cooperator stage of that many seeds."""
     import jax
 
     from gamma_coop.benchmarks.cooperator_speed import PARTNERS, time_cooperator
@@ -173,13 +179,15 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
     with track("cooperator training speed", runs, "runs", console=err_console) as update:
         for preset in preset_list:
             for partner in partner_list:
-                records.append(time_cooperator(preset, partner, layout, envs.get(preset), calls))
+                records.append(time_cooperator(preset, partner, layout, envs.get(preset), calls, seeds, stage_steps))
                 update(f"{preset} / {partner}: {records[-1].steps_per_s:,.0f} steps/s")
-    table = Table("network", "partner", "envs x steps", "training steps/s", "env alone steps/s", "training / env",
-                  "compile s", title=f"Cooperator training on {layout} ({backend}; {calls} timed updates each)")
+    table = Table("network", "partner", "seeds x envs x steps", "training steps/s", "env alone steps/s",
+                  "training / env", "rollout share", "compile s", "projected stage",
+                  title=f"Cooperator training on {layout} ({backend}; {calls} timed updates each)")
     for r in records:
-        table.add_row(r.net, r.partner, f"{r.num_envs} x {r.num_steps}", f"{r.steps_per_s:,.0f}",
-                      f"{r.env_steps_per_s:,.0f}", f"{r.ratio:.2g}", f"{r.compile_s:.1f}")
+        table.add_row(r.net, r.partner, f"{r.seeds} x {r.num_envs} x {r.num_steps}", f"{r.steps_per_s:,.0f}",
+                      f"{r.env_steps_per_s:,.0f}", f"{r.ratio:.2g}", f"{r.rollout_share:.0%}", f"{r.compile_s:.1f}",
+                      f"{r.stage_s:,.0f} s ({r.seeds} x {r.stage_steps:,} steps)")
     console.print(table)
     write_json(json_out, [{**dataclasses.asdict(r), "ratio": r.ratio, "backend": backend} for r in records])
 
