@@ -23,6 +23,26 @@ from rich.console import Console
 from gamma_coop.artifacts import atomic_write_bytes
 
 
+COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                  "/jax/core/compile/backend_compile_duration")  # tracing, lowering, XLA's compile
+_compile_s = [0.0]  # this process's compile seconds so far (a persistent-cache hit skips XLA's compile)
+
+
+def _count_compile(event: str, seconds: float, **_) -> None:
+    if event in COMPILE_EVENTS:
+        _compile_s[0] += seconds
+
+
+def compile_seconds() -> float:
+    """Seconds this process has spent tracing, lowering and compiling jitted programs (listening from the first
+    call on)."""
+    if not _compile_s[1:]:
+        import jax.monitoring
+        jax.monitoring.register_event_duration_secs_listener(_count_compile)
+        _compile_s.append(True)
+    return _compile_s[0]
+
+
 class StageFailed(Exception):
     """A stage raised an error of its own (bad configuration, bad data): the run stops with its message."""
 
@@ -52,10 +72,11 @@ def execute(task: StageTask, console: Console) -> dict:
         else:
             task.path.unlink()
     earlier = _earlier_attempts(task, resume)
-    start = time.perf_counter()
+    start, compiled = time.perf_counter(), compile_seconds()
     task.build(task.path, resume, console)
     wall_s = sum(a["seconds"] for a in earlier) + time.perf_counter() - start
     record = {"fingerprint": task.fingerprint, "path": str(task.path), "wall_s": wall_s,
+              "compile_s": compile_seconds() - compiled,  # the last attempt's; in one process at a time
               "host": socket.gethostname(), "attempts": len(earlier) + 1, "config": task.config}
     atomic_write_bytes(task.record_path, json.dumps(record, indent=1, default=str).encode())
     _attempts_path(task).unlink(missing_ok=True)

@@ -267,6 +267,7 @@ def run_pipelines(runs: Sequence[tuple[RunConfig, Path]], resume: bool = False, 
         records = plan.stages.records
         results["figures"] = made
         results["stages"] = {name: r["wall_s"] for name, r in records.items()}
+        results["compile_s"] = {name: r.get("compile_s") for name, r in records.items()}  # when each ran
         results["cached_stages"] = [name for name, r in records.items() if r["cached"]]
         results["stage_hosts"] = {name: r.get("host", "?") for name, r in records.items()}
     return documents

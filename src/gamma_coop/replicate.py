@@ -100,6 +100,7 @@ def run_replication(cfg: ReplicationConfig, out: Path, resume: bool = False, con
             for run in runs:
                 console.print(f"[bold]base seed {run[0].seed}[/] ({len(documents) + 1} of {len(runs)})")
                 documents += run_experiments([run], resume=resume, console=console, executor=executor)
+                console.print(compile_summary(documents))
                 if 1 < len(documents) < len(runs):  # the analysis so far, readable while the next one trains
                     write_replication(cfg, documents, out)
         else:
@@ -109,6 +110,18 @@ def run_replication(cfg: ReplicationConfig, out: Path, resume: bool = False, con
     return write_replication(cfg, documents, out)
 
 
+def compile_summary(documents: list[dict]) -> str:
+    """How long the last base seed's stages spent compiling (tracing, lowering, XLA), beside the first's: the
+    same programs again hit XLA's persistent cache (`gamma` keeps it between commands) or this process's."""
+    def compiling(doc: dict) -> tuple[float, int]:
+        ran = [s for name, s in doc.get("compile_s", {}).items() if s is not None and name not in doc["cached_stages"]]
+        return sum(ran), len(ran)
+    (last, n), (first, _) = compiling(documents[-1]), compiling(documents[0])
+    line = f"base seed {documents[-1]['base_seed']}: {last:.1f} s compiling in the {n} stages it ran"
+    return line + (f" ({last / first:.2f}x base seed {documents[0]['base_seed']}'s {first:.1f} s)"
+                   if len(documents) > 1 and first > 0 else "")
+
+
 def write_replication(cfg: ReplicationConfig, documents: list[dict], out: Path) -> tuple[dict, Path]:
     """The analysis of the base seeds finished so far: OUT/replication.json and OUT/report/."""
     from gamma_coop.evaluation.replication import analyse, write_replication_report
@@ -116,6 +129,7 @@ def write_replication(cfg: ReplicationConfig, documents: list[dict], out: Path) 
     analysis = analyse(documents, [list(h) for h in hypotheses])
     analysis["config"] = dataclasses.asdict(cfg)
     analysis["base_seeds_done"] = [d["base_seed"] for d in documents]
+    analysis["compile_s"] = {str(d["base_seed"]): d.get("compile_s", {}) for d in documents}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(out / "replication.json", json.dumps(analysis, indent=1).encode())
     return analysis, write_replication_report(analysis, out / "report")
