@@ -10,7 +10,8 @@ import gamma_coop
 
 # Bottom to top; a module belongs to the layer of its longest matching prefix.
 LAYERS = (
-    ("gamma_coop", "gamma_coop.artifacts", "gamma_coop.progress", "gamma_coop.training", "gamma_coop.execution"),
+    ("gamma_coop", "gamma_coop.artifacts", "gamma_coop.progress", "gamma_coop.training", "gamma_coop.tblog",
+     "gamma_coop.execution"),
     ("gamma_coop.overcooked",),
     ("gamma_coop.data",),
     ("gamma_coop.nets",),
