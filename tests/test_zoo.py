@@ -15,7 +15,8 @@ from gamma_coop.cli import app
 from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
 from gamma_coop.partners.population import load_population
 from gamma_coop.sources import PartnerSource, SourceError
-from gamma_coop.zoo import ZooError, build_zoo, zoo_index, zoo_path
+from gamma_coop.zoo import (ZooError, as_float16, build_zoo, check_states, half_is_safe, rounding_effect, zoo_index,
+                            zoo_path)
 
 
 def _grid(tmp_path):
@@ -55,8 +56,11 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path):
     assert [m.id for m in copied.members] == ["b"] and copied.method == "cooperator"
     def actor(tree):
         return {k: v for k, v in tree["params"].items() if k not in ("critic", "Dense_1")}
+    assert entry["stored_as"] == copied.manifest["stored_as"] == "float16"  # it changes no action here
+    assert copied.manifest["zoo"]["float16_check"]["greedy_changed"] == 0
     for got, want in zip(jax.tree.leaves(actor(copied.params)), jax.tree.leaves(actor(original.params))):
-        np.testing.assert_array_equal(got[0], want[1])  # member b's actor, exactly
+        assert got.dtype == np.float32  # stored as float16, played in float32
+        np.testing.assert_array_equal(got[0], np.asarray(want[1], np.float16).astype(np.float32))  # member b's actor
     assert copied.manifest["zoo"]["from"] == str(coop)
     assert [m.id for m in load_population(zoo_path("cramped_room/bc_test", tmp_path / "zoo")).members] == ["a"]
     assert zoo_index(tmp_path / "zoo")["command"] == "gamma zoo build --grid grid"
@@ -82,3 +86,20 @@ def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
     assert pop.members[member].id == index["entries"][0]["member"]
     r = CliRunner().invoke(app, ["zoo", "list"])
     assert r.exit_code == 0 and all(f"zoo:{e['name']}" in r.output for e in index["entries"]), r.output
+
+
+def test_float16_storage_changes_no_action_of_the_shipped_agents_on_states_of_every_layout():
+    """On the fixed check states of each layout (800 observations), storing a shipped agent's parameters as float16
+    moves no action's probability by more than the tolerance and changes no greedy action beyond ties; rounding
+    them to quarters (far coarser) changes hundreds, so the check can see a precision that is too low."""
+    index = zoo_index()
+    first_per_layout = {e["layout"]: e for e in reversed(index["entries"])}  # one agent per layout
+    assert len(first_per_layout) == 6
+    for layout, entry in first_per_layout.items():
+        pop = load_population(zoo_path(entry["name"]))
+        params = jax.tree.map(lambda p: p[0], pop.params)
+        states = check_states(layout, pop.dynamics, pop.net.obs)
+        half = rounding_effect(pop.net, params, as_float16(params), states)
+        assert half["states"] == 800 and half_is_safe(half), (entry["name"], half)
+        coarse = rounding_effect(pop.net, params, jax.tree.map(lambda p: jnp.round(p * 4) / 4, params), states)
+        assert coarse["greedy_changed"] > 50 and not half_is_safe(coarse), (entry["name"], coarse)

@@ -88,15 +88,18 @@ class Population:
 
 def save_population(path: Path, *, method: str, layout: str, dynamics: str, horizon: int, net: NetConfig,
                     members: list[Member], params, config: dict, extra: dict | None = None,
-                    compress: bool = False) -> Path:
-    """Write params first, then the manifest (atomically): a directory with a manifest is complete."""
+                    compress: bool = False, half: bool = False) -> Path:
+    """Write params first, then the manifest (atomically): a directory with a manifest is complete. half: store
+    the float32 parameters as float16 (the zoo's, where that changes no action); they load as float32 again."""
     path = Path(path)
     path.mkdir(parents=True, exist_ok=True)
+    if half:
+        params = jax.tree.map(lambda p: np.asarray(p, np.float16) if np.asarray(p).dtype == np.float32 else p, params)
     save_checkpoint(path / PARAMS, params, {"members": len(members)}, compress=compress)
     manifest = {"format": "gamma-population-v1", "method": method, "layout": layout, "dynamics": dynamics,
                 "horizon": horizon, "net": dataclasses.asdict(net), "members": [dataclasses.asdict(m) for m in members],
                 "config": config, "code_version": code_version(), "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
-                **(extra or {})}
+                **({"stored_as": "float16"} if half else {}), **(extra or {})}
     write_manifest(path, manifest)
     return path
 
@@ -111,8 +114,11 @@ def load_population(path: Path) -> Population:
         obs = with_context(obs, jnp.zeros(int(manifest["context"]["size"])))
     template = PolicyNet(net).init(jax.random.PRNGKey(0), jnp.zeros((1, net.hidden_size)), obs[None],
                                    jnp.ones(1, bool))
-    template = jax.tree.map(lambda p: jnp.zeros((len(members), *p.shape), p.dtype), template)
+    half = manifest.get("stored_as") == "float16"
+    template = jax.tree.map(lambda p: jnp.zeros((len(members), *p.shape), jnp.float16 if half else p.dtype), template)
     params, meta = load_checkpoint(path / PARAMS, template, finite=True)
+    if half:  # played in float32, as trained: only the stored values are rounded
+        params = jax.tree.map(lambda p: p.astype(jnp.float32), params)
     if meta.get("members") != len(members):
         raise CheckpointError(f"{path}: params hold {meta.get('members')} members, the manifest lists {len(members)}")
     return Population(path, manifest["method"], manifest["layout"], manifest["dynamics"], int(manifest["horizon"]),

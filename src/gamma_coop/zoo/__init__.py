@@ -21,8 +21,12 @@ from typing import Sequence
 
 import jax
 
+import jax.numpy as jnp
+import numpy as np
+
 from gamma_coop.artifacts import atomic_write_bytes, code_version
-from gamma_coop.nets.policy import without_critic
+from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
+from gamma_coop.overcooked import NUM_ACTIONS, Overcooked, observe
 from gamma_coop.partners.population import load_population, save_population
 
 AGENTS = Path(__file__).parent / "agents"
@@ -31,6 +35,11 @@ ZOO_METHODS = ("FCP+GAMMA", "GAMMA-HA-DFT")   # the Cooperators shipped; the pro
 PROXY = "bc_test"
 _POPULATION_KEYS = {"format", "method", "layout", "dynamics", "horizon", "net", "members", "config",
                     "code_version", "created"}
+
+
+HALF_TOLERANCE = 0.01  # the most float16 storage may move any action's probability on the check states
+TIE = 1e-3  # a greedy action that flips between two actions this close in probability is a tie, not a change
+CHECK_ENVS, CHECK_STEPS = 16, 25  # the check states: random play from random starts and objects, fixed seed
 
 
 class ZooError(ValueError):
@@ -79,6 +88,54 @@ def build_zoo(grid: Path, out: Path = AGENTS, methods: Sequence[str] = ZOO_METHO
     return index
 
 
+def check_states(layout: str, dynamics: str, encoding: str) -> tuple[jax.Array, jax.Array]:
+    """A fixed set of states of `layout` (random actions from random start cells and random objects in pots and
+    hands, the same every time) as both players' observations [T, E x 2, ...] and episode starts [T, E x 2]."""
+    env = Overcooked(layout, dynamics, horizon=CHECK_STEPS, random_start_pos=True, random_object_prob=0.5)
+    keys = jax.random.split(jax.random.PRNGKey(0), CHECK_ENVS)
+    states = jax.vmap(env.reset)(keys)
+
+    def step(states, key):
+        actions = jax.random.randint(key, (CHECK_ENVS, 2), 0, NUM_ACTIONS)
+        return jax.vmap(env.step)(jax.random.split(key, CHECK_ENVS), states, actions)[0], states
+    _, visited = jax.lax.scan(step, states, jax.random.split(jax.random.PRNGKey(1), CHECK_STEPS))
+    obs = jax.vmap(lambda s: observe(env, encoding, s))(visited)        # [T, E, 2, ...]
+    first = jnp.zeros(obs.shape[:3], bool).at[0].set(True)
+    return obs.reshape(CHECK_STEPS, CHECK_ENVS * 2, *obs.shape[3:]), first.reshape(CHECK_STEPS, -1)
+
+
+def action_probs(net: NetConfig, params, obs: jax.Array, first: jax.Array) -> np.ndarray:
+    """The policy's action distribution [T, N, 6] along the check states (a recurrent net's state carried)."""
+    module = PolicyNet(net)
+
+    def step(hidden, inputs):
+        o, f = inputs
+        hidden, logits, _ = module.apply(params, hidden, o, f)
+        return hidden, jax.nn.softmax(logits)
+    return np.asarray(jax.lax.scan(step, module.initial_hidden(obs.shape[1]), (obs, first))[1])
+
+
+def rounding_effect(net: NetConfig, params, rounded, states: tuple[jax.Array, jax.Array]) -> dict:
+    """What playing `rounded` (e.g. float16-stored) parameters instead of `params` (one member's) changes on the
+    check states: greedy actions that differ, and the largest change of an action's probability."""
+    full, low = (action_probs(net, p, *states) for p in (params, rounded))
+    was, now = full.argmax(-1), low.argmax(-1)
+    margin = np.take_along_axis(full, was[..., None], -1)[..., 0] - np.take_along_axis(full, now[..., None], -1)[..., 0]
+    return {"states": int(was.size), "greedy_flips": int((was != now).sum()),
+            "greedy_changed": int(((was != now) & (margin > TIE)).sum()),  # flips that are not ties
+            "max_prob_change": float(np.abs(full - low).max())}
+
+
+def half_is_safe(effect: dict) -> bool:
+    """No greedy action changes (beyond ties) and no action's probability moves more than HALF_TOLERANCE."""
+    return effect["greedy_changed"] == 0 and effect["max_prob_change"] <= HALF_TOLERANCE
+
+
+def as_float16(params):
+    """The parameters as float16 would store them, back in float32 (what a float16 zoo entry plays)."""
+    return jax.tree.map(lambda p: jnp.asarray(p, jnp.float16).astype(p.dtype), params)
+
+
 def run_member_index(run: dict, member: str) -> int:
     members = json.loads((Path(run["path"]) / "evaluation.json").read_text())["members"]
     if member not in members:
@@ -92,14 +149,19 @@ def _copy(source: Path, member: str | None, out: Path, layout: str, method: str,
     keep = pop.indices(member)
     folder = f"{layout}/{method.lower().replace('+', '-')}"
     params = without_critic(jax.tree.map(lambda p: p[keep], pop.params))
-    extra = {key: value for key, value in pop.manifest.items() if key not in _POPULATION_KEYS}
+    one = jax.tree.map(lambda p: p[0], params)
+    effect = None if "context" in pop.manifest else (  # a z-conditioned input is not an env observation
+        rounding_effect(pop.net, one, as_float16(one), check_states(pop.layout, pop.dynamics, pop.net.obs)))
+    half = effect is not None and half_is_safe(effect)
+    extra = {key: value for key, value in pop.manifest.items() if key not in _POPULATION_KEYS | {"stored_as"}}
     save_population(Path(out) / folder, method=pop.method, layout=pop.layout, dynamics=pop.dynamics,
                     horizon=pop.horizon, net=pop.net, members=[pop.members[int(keep[0])]], params=params,
-                    config=pop.manifest["config"], compress=True,
-                    extra={**extra, "zoo": {"from": str(source), "member": member, "critic": "zeroed (plays only)"}})
+                    config=pop.manifest["config"], compress=True, half=half,
+                    extra={**extra, "zoo": {"from": str(source), "member": member, "critic": "zeroed (plays only)",
+                                            "float16_check": effect}})
     size = sum(f.stat().st_size for f in (Path(out) / folder).iterdir())
     return {"name": f"{layout}/{method}", "layout": layout, "method": method, "folder": folder, "member": member,
-            "from": str(source), "measured": measured, "bytes": size,
+            "from": str(source), "measured": measured, "bytes": size, "stored_as": "float16" if half else "float32",
             **({"val_accuracy": pop.manifest["bc"]["val_accuracy"]} if "bc" in pop.manifest else {})}
 
 
