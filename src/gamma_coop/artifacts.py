@@ -33,6 +33,11 @@ def fingerprint(config: dict) -> str:
     return hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+def method_slug(name: str) -> str:
+    """A method's folder name: FCP+GAMMA -> fcp-gamma (a run's cooperators/ and the zoo's agents/LAYOUT/)."""
+    return name.lower().replace("+", "-")
+
+
 def code_version() -> str:
     """The package version, with the git revision when run from a checkout (recorded in every manifest)."""
     try:

@@ -26,7 +26,7 @@ import jax
 import numpy as np
 from rich.console import Console
 
-from gamma_coop.artifacts import atomic_write_bytes, fingerprint
+from gamma_coop.artifacts import atomic_write_bytes, fingerprint, method_slug
 from gamma_coop.execution import LocalExecutor, StageTask
 from gamma_coop.generative.vae import SCHEDULES
 from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, kl_target, run_sizes,
@@ -354,16 +354,12 @@ def _collect(plan: _Plan) -> dict:
         results["methods"][name] = {"family": spec.family, "base": spec.base if spec.base in methods else None,
                                     "exploits_proxy": spec.exploits_proxy,
                                     "final": evaluation["final"], "curve": evaluation["curve"],
-                                    "train_s": plan.stages.records[f"cooperator-{_slug(name)}"]["wall_s"],
+                                    "train_s": plan.stages.records[f"cooperator-{method_slug(name)}"]["wall_s"],
                                     "path": str(plan.cooperators[name])}
     return results
 
 
 # ------------------------------------------------------------------------------------------------ stages
-def _slug(name: str) -> str:
-    return name.lower().replace("+", "-")
-
-
 def _heldout_members(cfg: RunConfig, population: str) -> int:
     """How many of a population's members are kept out of training (evaluation partners)."""
     return {"fcp": cfg.heldout, "mep": cfg.mep_heldout, "comedi": cfg.comedi_heldout}[population]
@@ -517,7 +513,7 @@ def _cooperator_stage(stages: Stages, cfg: RunConfig, out: Path, name: str, spec
                         snapshots=cfg.curve_points,
                         context_vae=str(vae_dirs[which]) if spec.family == "zcond" else None)
     build = lambda path, resume, console: train_cooperator(job, path, resume=resume, console=console)
-    return stages.run(f"cooperator-{_slug(name)}", out / "cooperators" / _slug(name),
+    return stages.run(f"cooperator-{method_slug(name)}", out / "cooperators" / method_slug(name),
                       {"job": job.to_dict(), "partners": stages.fp(upstream)}, build, deps=(upstream,))
 
 
@@ -533,13 +529,13 @@ def _evaluation_stage(stages: Stages, cfg: RunConfig, name: str, coop: Path, eva
                                      seed=seed, console=console)
         atomic_write_bytes(path, json.dumps(result).encode())
 
-    config = {"cooperator": stages.fp(f"cooperator-{_slug(name)}"), "episodes": cfg.eval_episodes,
+    config = {"cooperator": stages.fp(f"cooperator-{method_slug(name)}"), "episodes": cfg.eval_episodes,
               "curve_episodes": cfg.curve_episodes, "seed": seed,
               "evaluators": {k: [str(d), w] for k, (d, w) in evaluators.items()}}
     readers = {"heldout": "population-fcp", "bc_test": "bc-test"}
-    deps = (f"cooperator-{_slug(name)}",) + tuple(readers.get(k, f"population-{k.removeprefix('heldout_')}")
+    deps = (f"cooperator-{method_slug(name)}",) + tuple(readers.get(k, f"population-{k.removeprefix('heldout_')}")
                                                   for k in evaluators)
-    return stages.run(f"evaluation-{_slug(name)}", path, config, build, resumable=False, deps=deps)
+    return stages.run(f"evaluation-{method_slug(name)}", path, config, build, resumable=False, deps=deps)
 
 
 def _figures_stage(plan: _Plan, results: dict) -> dict:

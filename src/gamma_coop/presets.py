@@ -41,7 +41,7 @@ PAPER_NET = NetConfig(torso="cnn", obs="lossless", hidden=(64,), channels=(32, 6
 
 def check_preset(preset: str) -> None:
     if preset not in PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+        raise ValueError(f"preset must be one of {', '.join(PRESETS)}, not {preset!r}")
 
 
 def _base(preset: str) -> str:

@@ -89,9 +89,11 @@ def game(layout: str, dynamics: Optional[str] = None, horizon: int = 400):
 
 
 def check_preset(preset: str) -> None:
-    from gamma_coop.presets import PRESETS
-    if preset not in PRESETS:
-        fail(f"--preset must be one of {', '.join(PRESETS)}, not {preset!r}")
+    from gamma_coop import presets
+    try:
+        presets.check_preset(preset)
+    except ValueError as err:
+        fail(f"--{err}")  # the option's name before the library's message
 
 
 def population(spec: str):

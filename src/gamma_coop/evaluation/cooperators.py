@@ -20,7 +20,7 @@ from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.population import load_population
 from gamma_coop.partners.rollout import Agent, play
 from gamma_coop.progress import track
-from gamma_coop.rl.loop import load_snapshot
+from gamma_coop.artifacts import load_checkpoint
 from gamma_coop.sources import population_partner
 from gamma_coop.tblog import EventLog
 
@@ -60,7 +60,7 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
     curve = {"env_steps": [], **{name: [] for name in evaluators}}
     with track(f"evaluate {path.name}", len(snapshots) + 1, "checkpoints", console=console) as update:
         for i, snap in enumerate(snapshots):
-            _, params = population_partner(pop, "all", params=load_snapshot(snap, pop.params)[0])
+            _, params = population_partner(pop, "all", params=load_checkpoint(snap, pop.params)[0])
             curve["env_steps"].append(int(snap.stem) * steps_per_call)
             for name, (partner, pparams) in evaluators.items():
                 r = seed_returns(env, Agent(coop_partner, params), seeds, Agent(partner, pparams),

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
 
-from gamma_coop.artifacts import load_checkpoint, save_checkpoint
+from gamma_coop.artifacts import save_checkpoint
 from gamma_coop.progress import track
 from gamma_coop.rl.ppo import Trainer
 from gamma_coop.training import ResumableRun
@@ -105,10 +105,6 @@ def init_runs(trainer: Trainer, keys: jax.Array, partner_params=None):
 
 def _snapshot(snap_dir: Path, call: int, params) -> None:
     save_checkpoint(snap_dir / f"{call:05d}.npz", params, {"call": call})
-
-
-def load_snapshot(path: Path, template):
-    return load_checkpoint(path, template)
 
 
 MAX_PARTNER_TAGS = 32  # a population's members get one curve each; a VAE's many latent partners get none

@@ -135,9 +135,6 @@ class CompiledAgent:
             self.act(params_i, partner_state, self.engine.env.initial_state(), seat, jax.random.PRNGKey(0))
 
 
-Think = Callable[[State], int]
-
-
 class AgentSeat:
     """The agent's side of one game: its params, recurrent state and PRNG key, and the action in the making."""
 

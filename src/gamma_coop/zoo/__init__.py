@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gamma_coop.artifacts import atomic_write_bytes, code_version
+from gamma_coop.artifacts import atomic_write_bytes, code_version, method_slug
 from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
 from gamma_coop.overcooked import NUM_ACTIONS, Overcooked, observe
 from gamma_coop.partners.population import load_population, save_population
@@ -147,7 +147,7 @@ def _copy(source: Path, member: str | None, out: Path, layout: str, method: str,
     pop = load_population(source)
     member = member or pop.members[0].id
     keep = pop.indices(member)
-    folder = f"{layout}/{method.lower().replace('+', '-')}"
+    folder = f"{layout}/{method_slug(method)}"
     params = without_critic(jax.tree.map(lambda p: p[keep], pop.params))
     one = jax.tree.map(lambda p: p[0], params)
     effect = None if "context" in pop.manifest else (  # a z-conditioned input is not an env observation
