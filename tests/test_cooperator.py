@@ -146,3 +146,12 @@ def test_zconditioned_cooperator_plays_as_a_partner_with_its_encoder_params_as_a
 
     np.testing.assert_array_equal(actions(vae.params["encoder"]), actions(vae.params["encoder"]))
     assert not np.array_equal(actions(vae.params["encoder"]), actions(other_encoder))
+
+
+def test_a_zoo_agent_trains_a_cooperator(tmp_path):
+    """A zoo entry is a population, so a Cooperator trains with it as with any population:DIR."""
+    from gamma_coop.cooperator.train import train_cooperator
+    job = CooperatorJob("PPO-BC", "cramped_room", PartnerSource.parse("zoo:cramped_room/bc_test"), TINY, seeds=1)
+    pop, result = train_cooperator(job, tmp_path / "coop")
+    assert pop.manifest["cooperator"]["source"] == "zoo:cramped_room/bc_test"
+    assert sum(sum(row[0]["partner_episodes"]) for row in result.history) > 0  # it played with the zoo agent

@@ -221,8 +221,8 @@ def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, h
 
 @app.command("cooperator")
 def train_cooperator_cmd(partners: str = typer.Option(..., help="population:DIR (its training members, or a BC "
-                                                      "model) or vae:DIR[:SAMPLER] (prior, aggregate, human, "
-                                                      "human_diag)"),
+                                                      "model), zoo:LAYOUT/METHOD or vae:DIR[:SAMPLER] (prior, "
+                                                      "aggregate, human, human_diag)"),
                          layout: str = LAYOUT, preset: str = PRESET, seed: int = SEED,
                          seeds: int = typer.Option(1, min=1, help="independent Cooperators, trained together"),
                          steps: Optional[int] = STEPS,

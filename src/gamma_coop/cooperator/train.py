@@ -43,7 +43,7 @@ PRIORITY_WINDOW = 5  # calls whose per-partner returns set MEP's prioritised sam
 class CooperatorJob:
     method: str                  # the name results are reported under, e.g. "FCP+GAMMA"
     layout: str
-    source: PartnerSource        # who it trains with: population:DIR or vae:DIR:SAMPLER
+    source: PartnerSource        # who it trains with: population:DIR, zoo:LAYOUT/METHOD or vae:DIR:SAMPLER
     ppo: PPOConfig
     seeds: int = 1               # independent Cooperators, trained together (vmapped)
     seed: int = 0
@@ -86,8 +86,9 @@ def partner_schedule(job: CooperatorJob):
 def train_cooperator(job: CooperatorJob, out: Path, resume: bool = False,
                      console: Optional[Console] = None) -> tuple[Population, RunResult]:
     out = Path(out)
-    if job.source.kind not in ("population", "vae"):
-        raise ValueError(f"{job.source}: a Cooperator trains with population:DIR or vae:DIR[:SAMPLER]")
+    if job.source.kind not in ("population", "zoo", "vae"):
+        raise ValueError(f"{job.source}: a Cooperator trains with population:DIR, zoo:LAYOUT/METHOD or "
+                         f"vae:DIR[:SAMPLER]")
     partners = job.source.load(default="train", temperature=job.temperature)
     partners.check_layout(job.layout)
     partner, partner_params = partners.partner, partners.params
