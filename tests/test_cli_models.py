@@ -80,3 +80,27 @@ def test_long_steps_say_what_they_are_doing_and_how_long_it_took(tmp_path, monke
     r = runner.invoke(app, ["render", "--steps", "3", "--out", str(tmp_path / "x.gif")])
     said = r.output.splitlines()
     assert r.exit_code == 0 and said[0] == "rendering 3 steps of cramped_room ..." and "done in" in said[1], said
+
+
+def test_train_vae_serves_the_kl_target_of_its_datas_population(tmp_path, monkeypatch):
+    """The KL-target rule of `gamma run` (7 for forced_coordination's CoMeDi data, 32 otherwise) on `gamma train
+    vae` too: the population is the one `gamma data collect` recorded in the trajectories; --kl-target wins."""
+    import gamma_coop.generative.vae as vae_module
+    served = []
+
+    def train_vae(seqs, cfg, out, **kwargs):  # stands in for training: only the configuration is checked
+        served.append(cfg.kl_target)
+        raise ValueError("stop here")
+    monkeypatch.setattr(vae_module, "train_vae", train_vae)
+    for layout, method in (("forced_coordination", "comedi"), ("forced_coordination", "fcp"),
+                           ("cramped_room", "comedi")):
+        pop = tiny_population(tmp_path / f"{layout}-{method}", method=method, layout=layout)
+        data = tmp_path / f"{layout}-{method}.npz"
+        r = runner.invoke(app, ["data", "collect", "--population", str(pop), "--episodes", "2", "--out", str(data)])
+        assert r.exit_code == 0, r.output
+        r = runner.invoke(app, ["train", "vae", "--data", str(data), "--out", str(tmp_path / "vae")])
+        assert r.exit_code == 2 and "stop here" in r.output, r.output
+    r = runner.invoke(app, ["train", "vae", "--data", str(tmp_path / "forced_coordination-comedi.npz"),
+                            "--kl-target", "15", "--out", str(tmp_path / "vae")])
+    assert r.exit_code == 2 and "stop here" in r.output, r.output
+    assert served == [7, 32, 32, 15]

@@ -29,7 +29,7 @@ from rich.console import Console
 from gamma_coop.artifacts import atomic_write_bytes, fingerprint, method_slug
 from gamma_coop.execution import LocalExecutor, StageTask
 from gamma_coop.generative.vae import SCHEDULES
-from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, kl_target, run_sizes,
+from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, run_sizes,
                                 selfplay_config, vae_config)
 from gamma_coop.rl.ppo import PPOConfig
 from gamma_coop.sources import PartnerSource, population_partner
@@ -442,7 +442,7 @@ def _vae_stage(stages: Stages, cfg: RunConfig, out: Path, source: str, data: Opt
     from gamma_coop.data.sequences import to_sequences
     from gamma_coop.generative.vae import train_vae
     vae_cfg = vae_config(cfg.preset, cfg.layout, cfg.vae_width, epochs=cfg.vae_epochs, schedule=cfg.vae_schedule,
-                         seed=stage_seed(cfg.seed, f"vae-{source}"), kl_target=kl_target(cfg.layout, source))
+                         seed=stage_seed(cfg.seed, f"vae-{source}"), population=source)
 
     def build(path, resume, console):
         if data is None:

@@ -123,9 +123,10 @@ CPU_COOPERATOR_STEPS = 3_000_000
 
 
 def vae_config(preset: str = "quick", layout: str = "cramped_room", width: Optional[int] = None,
-               **overrides) -> VAETrainConfig:
+               population: Optional[str] = None, **overrides) -> VAETrainConfig:
     """The VAE's network and training; `width` narrows the quick network (dense and GRU width, the
-    conditioning half of it), overrides set any other field (None: the preset's)."""
+    conditioning half of it); `population` (the method whose data it models: fcp, mep, comedi) sets the KL
+    target by `kl_target`; overrides set any other field (None: the preset's)."""
     if _base(preset) == "quick":
         cfg = dict(net=VAEConfig(torso="mlp", obs=quick_net(layout).obs, hidden=(128,), cond=64, gru=128, latent=16),
                    epochs=40, lr=1e-3)
@@ -134,6 +135,7 @@ def vae_config(preset: str = "quick", layout: str = "cramped_room", width: Optio
                    epochs=500, lr=5e-4)
     if width is not None:
         cfg["net"] = dataclasses.replace(cfg["net"], hidden=(width,), cond=width // 2, gru=width)
+    cfg["kl_target"] = kl_target(layout, population)
     cfg.update({k: v for k, v in overrides.items() if v is not None})
     return VAETrainConfig(**cfg)
 
@@ -154,9 +156,9 @@ def population_sizes(preset: str) -> dict:
     return dict(POPULATION_SIZES[preset])
 
 
-def kl_target(layout: str, population: str) -> float:
+def kl_target(layout: str, population: Optional[str]) -> float:
     """The KL target of the VAE of a population's data (the paper's appendix): 7 for forced_coordination's
-    CoMeDi population, 32 otherwise."""
+    CoMeDi population, 32 otherwise (also for data of no one population: human data, mixed sources)."""
     return 7 if (layout, population) == ("forced_coordination", "comedi") else 32
 
 

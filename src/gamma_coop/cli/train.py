@@ -186,7 +186,9 @@ def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, h
                   out: Path = typer.Option(Path("runs/vae"), help="output directory"), preset: str = PRESET,
                   epochs: Optional[int] = typer.Option(None, min=1, help="training epochs",
                                                        show_default="the preset's"),
-                  kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served (32)"),
+                  kl_target: Optional[float] = typer.Option(None, help="the KL target whose model is served",
+                                                            show_default="32; 7 for forced_coordination's CoMeDi "
+                                                                         "data, as the paper"),
                   schedule: str = typer.Option("band", help="band (ours): beta by --beta-schedule, the served "
                                                "model's validation KL in [0.7, 1) x the target; official: beta "
                                                "0.01 -> --beta-end linearly, the best validation likelihood of "
@@ -209,8 +211,10 @@ def train_vae_cmd(data: str = DATA, layout: Optional[str] = typer.Option(None, h
     if schedule == "official" and beta_schedule not in (None, "linear"):
         fail(f"--beta-schedule {beta_schedule} does not go with --schedule official, whose beta is linear")
     chosen, source = trajectories(data, layout, split)
+    populations = {t.meta.get("method") for t in chosen}  # the data's population (gamma data collect records it)
     try:
-        cfg = vae_config(preset, chosen[0].layout, epochs=epochs, kl_target=kl_target, beta_end=beta_end, seed=seed,
+        cfg = vae_config(preset, chosen[0].layout, population=populations.pop() if len(populations) == 1 else None,
+                         epochs=epochs, kl_target=kl_target, beta_end=beta_end, seed=seed,
                          beta_schedule=beta_schedule, schedule=schedule)
         vae = train_vae(to_sequences(chosen), cfg, out, source=source, resume=resume, console=err_console,
                         extra={"data_selection": {"spec": data, "layout": layout, "split": split}})
