@@ -37,11 +37,11 @@ def test_tiny_replication_end_to_end(tmp_path):
          for doc in documents]
     assert [r["d"] for r in row["per_base_seed"]] == pytest.approx(d)
     assert "paired t" in report.read_text() and (tmp_path / "report" / "effects.png").exists()
-    # the second base seed's programs are the first's (XLA's persistent cache, as gamma keeps one between
-    # commands): measured 148.7 s of compiling for base seed 0 and 9.8 s (0.07x) for base seed 1 on the 2-core VM
+    # every stage records its compile seconds. Their ratio is not asserted: it depends on what compiled before in
+    # this process's cache. Run alone with a cold cache on the 2-core VM, base seed 0 compiled 148.7 s and base seed
+    # 1 9.8 s (0.07x); in the whole suite, where earlier tests had warmed the cache, 15.7 s and 10.6 s.
     compiled = [sum(saved["compile_s"][b].values()) for b in ("0", "1")]
-    assert all(s >= 0 for b in ("0", "1") for s in saved["compile_s"][b].values()) and compiled[0] > 0
-    assert compiled[1] < compiled[0] / 3, compiled
+    assert set(saved["compile_s"]["0"]) == set(documents[0]["stages"]) and all(c > 0 for c in compiled), compiled
 
     again, _ = run_replication(cfg, tmp_path)  # every stage kept, the same analysis
     assert json.dumps(again["partners"], sort_keys=True) == json.dumps(analysis["partners"], sort_keys=True)
