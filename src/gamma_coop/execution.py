@@ -11,6 +11,7 @@ this same function on the same files, so a grid started on one can be finished o
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import shutil
 import socket
@@ -25,22 +26,26 @@ from gamma_coop.artifacts import atomic_write_bytes
 
 COMPILE_EVENTS = ("/jax/core/compile/jaxpr_trace_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
                   "/jax/core/compile/backend_compile_duration")  # tracing, lowering, XLA's compile
-_compile_s = [0.0]  # this process's compile seconds so far (a persistent-cache hit skips XLA's compile)
+_compile_s = 0.0  # this process's compile seconds so far (a persistent-cache hit skips XLA's compile)
 
 
 def _count_compile(event: str, seconds: float, **_) -> None:
+    global _compile_s
     if event in COMPILE_EVENTS:
-        _compile_s[0] += seconds
+        _compile_s += seconds
+
+
+@functools.cache
+def _listen_for_compiles() -> None:
+    import jax.monitoring
+    jax.monitoring.register_event_duration_secs_listener(_count_compile)
 
 
 def compile_seconds() -> float:
     """Seconds this process has spent tracing, lowering and compiling jitted programs (listening from the first
     call on)."""
-    if not _compile_s[1:]:
-        import jax.monitoring
-        jax.monitoring.register_event_duration_secs_listener(_count_compile)
-        _compile_s.append(True)
-    return _compile_s[0]
+    _listen_for_compiles()
+    return _compile_s
 
 
 class StageFailed(Exception):

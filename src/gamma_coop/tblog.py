@@ -54,7 +54,7 @@ class EventLog:
         self._writers.clear()
 
 
-def rows_as_scalars(rows: Iterable[dict], step_key: str, prefix: str, run: Optional[str] = None) -> list[Scalar]:
-    """Every numeric column of `rows` (one dict per step) as `prefix/column`, at the step in `step_key`."""
-    return [(run, f"{prefix}/{k}", v, row[step_key]) for row in rows for k, v in row.items()
+def row_scalars(row: dict, step_key: str, prefix: str) -> list[Scalar]:
+    """Every numeric column of one metrics row as `prefix/column`, at the step in `step_key`."""
+    return [(None, f"{prefix}/{k}", v, row[step_key]) for k, v in row.items()
             if k != step_key and isinstance(v, (int, float)) and not isinstance(v, bool)]

@@ -20,7 +20,7 @@ import jax
 
 from gamma_coop.artifacts import (CheckpointError, atomic_write_csv, check_writable, config_changes, fingerprint,
                                   load_checkpoint, read_checkpoint, save_checkpoint)
-from gamma_coop.tblog import EventLog, Scalar, rows_as_scalars
+from gamma_coop.tblog import EventLog, Scalar, row_scalars
 
 CHECKPOINT = "checkpoint.npz"
 METRICS = "metrics.csv"
@@ -37,7 +37,7 @@ class ResumableRun:
         self.fingerprint = fingerprint(config)
         self.config = json.loads(json.dumps(config, default=str))  # as the checkpoint will hold it
         self.csv_rows = csv_rows or (lambda history: history)
-        self.scalars = scalars or (lambda entry: rows_as_scalars([entry], counter, tag))
+        self.scalars = scalars or (lambda entry: row_scalars(entry, counter, tag))
         self.events = EventLog(self.folder)
         self._logged = 0  # history entries already in the event files (a resumed run wrote its own before)
 
@@ -52,7 +52,6 @@ class ResumableRun:
         check_writable(self.folder, sum(leaf.nbytes for leaf in jax.tree.leaves(state)))
         self.folder.mkdir(parents=True, exist_ok=True)
         if not self.checkpoint.exists():
-            self._logged = 0
             return state, [], 0
         if not self.resume:
             raise CheckpointError(f"{self.folder} holds an unfinished {self.what} ({CHECKPOINT}); pass --resume "

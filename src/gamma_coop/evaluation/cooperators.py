@@ -16,11 +16,11 @@ import jax
 import numpy as np
 from rich.console import Console
 
+from gamma_coop.artifacts import load_checkpoint
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.population import load_population
 from gamma_coop.partners.rollout import Agent, play
 from gamma_coop.progress import track
-from gamma_coop.artifacts import load_checkpoint
 from gamma_coop.sources import population_partner
 from gamma_coop.tblog import EventLog
 

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Sequence
 
 import jax
-
 import jax.numpy as jnp
 import numpy as np
 
@@ -34,7 +33,7 @@ INDEX = "index.json"
 ZOO_METHODS = ("FCP+GAMMA", "GAMMA-HA-DFT")   # the Cooperators shipped; the proxy comes with each human layout
 PROXY = "bc_test"
 _POPULATION_KEYS = {"format", "method", "layout", "dynamics", "horizon", "net", "members", "config",
-                    "code_version", "created"}
+                    "code_version", "created", "stored_as"}
 
 
 HALF_TOLERANCE = 0.01  # the most float16 storage may move any action's probability on the check states
@@ -153,7 +152,7 @@ def _copy(source: Path, member: str | None, out: Path, layout: str, method: str,
     effect = None if "context" in pop.manifest else (  # a z-conditioned input is not an env observation
         rounding_effect(pop.net, one, as_float16(one), check_states(pop.layout, pop.dynamics, pop.net.obs)))
     half = effect is not None and half_is_safe(effect)
-    extra = {key: value for key, value in pop.manifest.items() if key not in _POPULATION_KEYS | {"stored_as"}}
+    extra = {key: value for key, value in pop.manifest.items() if key not in _POPULATION_KEYS}
     save_population(Path(out) / folder, method=pop.method, layout=pop.layout, dynamics=pop.dynamics,
                     horizon=pop.horizon, net=pop.net, members=[pop.members[int(keep[0])]], params=params,
                     config=pop.manifest["config"], compress=True, half=half,
