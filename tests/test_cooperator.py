@@ -15,7 +15,8 @@ from gamma_coop.nets.policy import with_context
 from gamma_coop.nets.vae import VAEConfig, encode, init_vae
 from gamma_coop.overcooked import INTERACT, STAY, Overcooked
 from gamma_coop.partners import Partner, constant_partner, mix_partners
-from gamma_coop.partners.rollout import Agent, play
+from gamma_coop.partners import Agent
+from gamma_coop.partners.rollout import play
 from gamma_coop.partners.zcond import online_encoder, zcond_partner
 from gamma_coop.populations.selfplay import prioritised_probs
 from gamma_coop.rl.loop import init_runs
@@ -98,7 +99,7 @@ def test_rollout_lets_a_partner_hear_the_other_players_last_action():
     """A mimic that plays what it last heard: STAY first, then the other player's previous action."""
     mimic = Partner("mimic", 1, lambda params, key: jnp.asarray(STAY, jnp.int32),
                     lambda params, heard, obs, key: (heard, heard), "featurized",
-                    hears="featurized", hear=lambda params, state, other_obs, other_action: other_action)
+                    hear_obs="featurized", hear=lambda params, state, other_obs, other_action: other_action)
     env = Overcooked("cramped_room", horizon=6)
     _, _, (_, joint) = play(env, Agent(mimic, jnp.zeros((1, 1))), Agent(constant_partner(INTERACT), jnp.zeros((1, 1))),
                             np.zeros((2, 2), int), jax.random.PRNGKey(0), record=True)

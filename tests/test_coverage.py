@@ -19,7 +19,6 @@ from gamma_coop.nets.policy import PolicyNet
 from gamma_coop.nets.vae import VAEConfig, init_vae
 from gamma_coop.overcooked import EVENTS, Overcooked
 from gamma_coop.partners.population import load_population
-from gamma_coop.partners.rollout import Agent
 from gamma_coop.populations.dataset import played_trajectories
 from test_stats_report import make_results
 
@@ -85,7 +84,7 @@ def played(tmp_path_factory):
     """Eight 150-step episodes of a tiny population's members (seat 1 modelled)."""
     pop = load_population(tiny_population(tmp_path_factory.mktemp("pop")))
     env = Overcooked("cramped_room", horizon=150)
-    agent = Agent(*pop.partner("all"))
+    agent = pop.agent("all")
     ids = np.stack([np.arange(8) % 3, (np.arange(8) + 1) % 3], 1)
     trajectories = played_trajectories(env, agent, agent, ids, jax.random.PRNGKey(0), lambda row: {})
     return pop, ChunkSet.of("test", trajectories, lambda r, t: (1,), chunk=100)

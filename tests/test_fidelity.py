@@ -4,7 +4,6 @@ paper preset."""
 
 import dataclasses
 
-import numpy as np
 import pytest
 from rich.console import Console
 
@@ -117,7 +116,7 @@ def test_the_cpu_preset_is_quick_with_the_papers_population_and_a_recurrent_coop
 
 def test_a_partners_evaluation_does_not_depend_on_the_other_partners():
     coop = zoo_path("cramped_room/FCP+GAMMA")
-    partners = {name: load_population(zoo_path(spec)).partner("all")
+    partners = {name: load_population(zoo_path(spec)).agent("all")
                 for name, spec in (("dft", "cramped_room/GAMMA-HA-DFT"), ("proxy", "cramped_room/bc_test"))}
     both = evaluate_cooperator(coop, partners, episodes=4, curve_episodes=4, seed=0)
     alone = evaluate_cooperator(coop, {"proxy": partners["proxy"]}, episodes=4, curve_episodes=4, seed=0)

@@ -19,7 +19,8 @@ from gamma_coop.nets.vae import Decoder, Encoder, VAEConfig, init_vae
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import policy_partner, random_partner
 from gamma_coop.partners.bc import BCConfig, bc_samples, split_sequences, train_bc
-from gamma_coop.partners.rollout import Agent, play
+from gamma_coop.partners import Agent
+from gamma_coop.partners.rollout import play
 from gamma_coop.populations.dataset import collect, pair_schedule
 
 TINY = VAEConfig(torso="mlp", obs="featurized", hidden=(16,), cond=8, gru=16, latent=3)
@@ -189,10 +190,11 @@ def test_vae_trains_selects_resumes_and_serves_a_partner(env, dataset, tmp_path)
         load_vae(tmp_path / "vae")
 
     # the partner: a z per env and episode, deterministic given the key, GRU state per env
-    partner, params = vae_agent(other)
+    agent = vae_agent(other)
+    partner, params = agent.partner, agent.params
     ids = np.zeros((6, 2), int)
-    r1, e1, _ = play(env, Agent(partner, params), Agent(random_partner(), jnp.zeros(1)), ids, jax.random.PRNGKey(5))
-    r2, e2, _ = play(env, Agent(partner, params), Agent(random_partner(), jnp.zeros(1)), ids, jax.random.PRNGKey(5))
+    r1, e1, _ = play(env, agent, Agent(random_partner(), jnp.zeros(1)), ids, jax.random.PRNGKey(5))
+    r2, e2, _ = play(env, agent, Agent(random_partner(), jnp.zeros(1)), ids, jax.random.PRNGKey(5))
     np.testing.assert_array_equal(e1, e2)
     state = jax.vmap(partner.init, in_axes=(None, 0))(partner.select(params, 0), jax.random.split(jax.random.PRNGKey(0), 4))
     assert np.unique(np.asarray(state[0]), axis=0).shape[0] == 4 and not np.asarray(state[1]).any()
@@ -267,8 +269,8 @@ def test_bc_and_vae_configs_validate():
     assert VAETrainConfig(epochs=5, beta_schedule="linear", beta_start=0.0).beta(4) == 1.0
     with pytest.raises(ValueError, match="beta_schedule"):
         VAETrainConfig(beta_schedule="cosine")
-    with pytest.raises(ValueError, match="kl_band"):
-        VAETrainConfig(kl_band=(0.9, 0.8))
+    with pytest.raises(ValueError, match="beta_control_band"):
+        VAETrainConfig(beta_control_band=(0.9, 0.8))
 
 
 def test_study_games_teach_only_their_human_seats(env, dataset):

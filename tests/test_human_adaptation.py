@@ -10,7 +10,7 @@ from gamma_coop.generative.vae import VAETrainConfig, train_vae
 from gamma_coop.nets.vae import VAEConfig, encode
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import random_partner
-from gamma_coop.partners.rollout import Agent
+from gamma_coop.partners import Agent
 from gamma_coop.populations.dataset import collect
 
 

@@ -12,7 +12,8 @@ import pytest
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.overcooked.state import STAY
 from gamma_coop.partners import constant_partner, policy_partner
-from gamma_coop.partners.rollout import Agent, evaluate_pair
+from gamma_coop.partners import Agent
+from gamma_coop.partners.rollout import evaluate_pair
 from gamma_coop.populations.selfplay import PopulationJob, train_population
 from gamma_coop.presets import cooperator_config, selfplay_config
 from gamma_coop.rl.loop import init_runs
@@ -32,7 +33,7 @@ def selfplay(tmp_path_factory):
 
 def test_quick_self_play_reaches_150(selfplay):
     env = Overcooked("cramped_room")
-    member = Agent(*selfplay.partner())
+    member = selfplay.agent()
     assert evaluate_pair(env, member, member, EPISODES, jax.random.PRNGKey(1)).mean >= 150
 
 

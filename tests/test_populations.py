@@ -18,7 +18,7 @@ from gamma_coop.evaluation.diversity import crossplay_gap, tomato_share
 from gamma_coop.nets import NetConfig
 from gamma_coop.overcooked import EVENTS, Overcooked
 from gamma_coop.partners.population import load_population
-from gamma_coop.partners.rollout import Agent, crossplay
+from gamma_coop.partners.rollout import crossplay
 from gamma_coop.populations.comedi import ComediJob, train_comedi
 from gamma_coop.populations.selfplay import PopulationJob, train_population
 from gamma_coop.rl.ppo import PPOConfig
@@ -88,10 +88,10 @@ def test_fcp_population_artifact(tmp_path, capsys):
     for key in ("method", "layout", "dynamics", "members", "config", "code_version", "net"):
         assert key in manifest
     assert manifest["method"] == "fcp" and manifest["dynamics"] == "old"
-    partner, params = pop.partner("train")
-    assert partner.num_identities == 6
+    train = pop.agent("train")
+    assert train.partner.num_identities == 6 and train.identities == tuple(m.id for m in pop.members[:6])
     env = Overcooked("cramped_room", horizon=16)
-    mean, se, events = crossplay(env, Agent(*pop.partner()), 7, 2, jax.random.PRNGKey(0))
+    mean, se, events = crossplay(env, pop.agent(), 7, 2, jax.random.PRNGKey(0))
     assert mean.shape == (7, 7) and events.shape == (7, 7, 2, len(EVENTS))
     # a second run into the same directory without --resume is refused, nothing overwritten
     before = (tmp_path / "fcp" / "train" / "checkpoint.npz").read_bytes()

@@ -10,7 +10,8 @@ import pytest
 from gamma_coop.nets import NetConfig, PolicyNet
 from gamma_coop.overcooked import INTERACT, STAY, Overcooked
 from gamma_coop.partners import constant_partner, mix_partners, policy_partner, random_partner
-from gamma_coop.partners.rollout import Agent, evaluate_pair, play
+from gamma_coop.partners import Agent
+from gamma_coop.partners.rollout import evaluate_pair, play
 from gamma_coop.populations.selfplay import population_entropy_bonus, prioritised_probs
 from gamma_coop.rl.loop import init_runs
 from gamma_coop.rl.ppo import (SELF_PLAY, EnvKind, PPOConfig, Scenario, explained_variance, gae, make_trainer,

@@ -12,7 +12,7 @@ from gamma_coop.generative.vae import VAETrainConfig, load_vae, train_vae
 from gamma_coop.nets.vae import VAEConfig
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import random_partner
-from gamma_coop.partners.rollout import Agent
+from gamma_coop.partners import Agent
 from gamma_coop.populations.comedi import best_partner
 from gamma_coop.populations.dataset import collect
 from gamma_coop.partners.population import Member
@@ -109,7 +109,7 @@ def test_the_kl_schedule_steers_validation_kl_into_its_band_and_back():
     betas, kls = _controlled(cfg, lambda b: 30 / (1 + 50 * b), 20)
     assert all(0.75 * 32 <= kl <= 0.95 * 32 for kl in kls[-8:]) and betas[-1] < cfg.beta_start
     # a KL exactly at either edge of the band is in it: beta holds
-    for edge in cfg.kl_band:
+    for edge in cfg.beta_control_band:
         assert set(_controlled(cfg, lambda b: edge * cfg.kl_target, 10)[0]) == {cfg.beta_start}
     # beta never leaves [beta_min, beta_end], even for a KL that no beta brings down
     betas, _ = _controlled(cfg, lambda b: 100.0, 30)

@@ -65,7 +65,7 @@ def test_a_population_source_loads_the_members_it_names(population_dir, which, d
 
 
 def test_load_errors_name_the_source(population_dir, tmp_path):
-    with pytest.raises(SourceError, match=r"partner source population:.*pop:nope: .*no member 'nope'"):
+    with pytest.raises(SourceError, match=r"partner source 'population:.*pop:nope': .*no member 'nope'"):
         PartnerSource("population", str(population_dir), "nope").load()
     with pytest.raises(SourceError, match="not a population"):
         PartnerSource("population", str(tmp_path / "missing")).load()
@@ -73,7 +73,7 @@ def test_load_errors_name_the_source(population_dir, tmp_path):
         PartnerSource("scripted", "", "dance").load()
     with pytest.raises(SourceError, match="not loaded"):
         PartnerSource("human").load()
-    with pytest.raises(SourceError, match="partners of cramped_room, not of coordination_ring"):
+    with pytest.raises(ValueError, match="agents of cramped_room, not of coordination_ring"):
         PartnerSource("population", str(population_dir)).load().check_layout("coordination_ring")
 
 
@@ -83,3 +83,50 @@ def test_a_scripted_source_plays_its_action():
     state = loaded.partner.init(params, jax.random.PRNGKey(0))
     action, _ = loaded.partner.act(params, state, jnp.zeros(96), jax.random.PRNGKey(1))
     assert int(action) == INTERACT and loaded.layout is None
+
+
+def test_every_route_gives_one_agent_form(population_dir):
+    """Population.agent, sources.load, the study's load_agent and vae_agent all return partners.Agent, with the
+    identities' names and the game they were trained on."""
+    from gamma_coop.partners import Agent
+    from gamma_coop.partners.population import load_population
+    from gamma_coop.sources import load
+    from gamma_coop.study.agents import load_agent
+    pop = load_population(population_dir)
+    routes = {"Population.agent": pop.agent("train"), "sources.load": load(f"population:{population_dir}:train"),
+              "study": load_agent(f"population:{population_dir.name}:train", population_dir.parent,
+                                  [population_dir.parent])}
+    for route, agent in routes.items():
+        assert type(agent) is Agent, route
+        assert agent.identities == tuple(m.id for m in pop.members if not m.heldout), route
+        assert (agent.layout, agent.dynamics, agent.horizon) == (pop.layout, pop.dynamics, pop.horizon), route
+        assert agent.description == {"method": pop.method, "members": list(agent.identities)}, route
+    assert routes["study"].source == f"population:{population_dir.name}:train"  # as the config names it
+
+
+def test_gamma_evals_agents_are_parsed_and_loaded_once(monkeypatch):
+    """`gamma eval --a zoo:...` reads the zoo index once and the population once, and builds its Agent once."""
+    from gamma_coop import sources, zoo
+    from gamma_coop.cli.common import agent
+    calls = {"index": 0, "population": 0, "agent": 0}
+
+    def counted(name, fn):
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return fn(*args, **kwargs)
+        return wrapper
+    monkeypatch.setattr(zoo, "zoo_index", counted("index", zoo.zoo_index))
+    monkeypatch.setattr(sources, "load_population", counted("population", sources.load_population))
+    monkeypatch.setattr(sources, "population_agent", counted("agent", sources.population_agent))
+    loaded, index = agent("zoo:cramped_room/FCP+GAMMA")
+    assert calls == {"index": 1, "population": 1, "agent": 1}
+    assert loaded.layout == "cramped_room" and loaded.identities[index] == loaded.population.members[index].id
+
+
+def test_the_layout_of_a_source_is_read_off_its_manifest_without_loading_it(population_dir, monkeypatch):
+    from gamma_coop import sources
+    monkeypatch.setattr(sources, "load_population", lambda path: pytest.fail("gamma play loads the agent once"))
+    assert PartnerSource.parse(f"population:{population_dir}").trained_on() == "cramped_room"
+    assert PartnerSource.parse("scripted:random").trained_on() is None
+    with pytest.raises(SourceError, match="not a population"):
+        PartnerSource("population", str(population_dir / "missing")).trained_on()

@@ -184,11 +184,11 @@ def test_an_agent_that_watches_its_partner_hears_every_human_action(engine):
     import jax.numpy as jnp
 
     from gamma_coop.partners import Partner
-    from gamma_coop.study.agents import StudyAgent
+    from gamma_coop.partners import Agent
     mimic = Partner("mimic", 1, lambda params, key: jnp.asarray(STAY, jnp.int32),
                     lambda params, heard, obs, key: (heard, heard), "featurized",
-                    hears="featurized", hear=lambda params, state, other_obs, other_action: other_action)
-    compiled = CompiledAgent(StudyAgent("mimic", mimic, jnp.zeros((1, 1)), ("mimic",)), engine)
+                    hear_obs="featurized", hear=lambda params, state, other_obs, other_action: other_action)
+    compiled = CompiledAgent(Agent(mimic, jnp.zeros((1, 1)), ("mimic",), source="mimic"), engine)
     keys = [NORTH, EAST, INTERACT, WEST]
     with concurrent.futures.ThreadPoolExecutor(1) as executor:
         seat = AgentSeat(compiled, 0, 1, jax.random.PRNGKey(0), executor)

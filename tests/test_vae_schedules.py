@@ -17,12 +17,12 @@ from typer.testing import CliRunner
 from gamma_coop.data.sequences import Replayer, random_windows, to_sequences
 from gamma_coop.generative import vae as vae_module
 from gamma_coop.generative.partner import vae_agent
-from gamma_coop.generative.vae import (KL_BAND, MIN_VARIANCE, VAE, VAETrainConfig, aggregate_posterior, load_vae,
-                                       sample_latent, select_epochs, train_vae)
+from gamma_coop.generative.vae import (MIN_VARIANCE, SERVED_KL_FLOOR, VAE, VAETrainConfig, aggregate_posterior,
+                                       load_vae, sample_latent, select_epochs, train_vae)
 from gamma_coop.nets.vae import VAEConfig, encode, init_vae
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import random_partner
-from gamma_coop.partners.rollout import Agent
+from gamma_coop.partners import Agent
 from gamma_coop.populations.dataset import collect
 from gamma_coop.sources import PartnerSource, SourceError
 from gamma_coop.training import ResumableRun
@@ -96,8 +96,8 @@ def test_schedule_is_validated_recorded_and_old_configs_read_as_band():
 
 
 def test_official_selection_has_no_lower_band():
-    official = VAETrainConfig(schedule="official").selection_band
-    assert official is None and VAETrainConfig().selection_band == KL_BAND
+    official = VAETrainConfig(schedule="official").served_kl_floor
+    assert official is None and VAETrainConfig().served_kl_floor == SERVED_KL_FLOOR
     assert select_epochs(SCRIPTED_LL, SCRIPTED_KL, (32,), band=official) == [2]  # KL 3 < 0.7 x 32: served anyway
     assert select_epochs(SCRIPTED_LL, SCRIPTED_KL, (32,)) == [3]
     assert select_epochs(SCRIPTED_LL, SCRIPTED_KL, (2,), band=None) == [None]  # no epoch under the target
@@ -153,7 +153,8 @@ def test_aggregate_partners_draw_z_with_its_mean_and_covariance():
     stats = aggregate_posterior(rng.normal(size=(5000, 3)) @ mixing.T + [1.0, -2.0, 0.5])
     vae = VAE(None, "cramped_room", "old", 100, NET, init_vae(NET, jax.random.PRNGKey(0), jnp.zeros(96)),
               {"aggregate": stats})
-    partner, params = vae_agent(vae, ("prior", "aggregate"))
+    agent = vae_agent(vae, ("prior", "aggregate"))
+    partner, params = agent.partner, agent.params
     keys = jax.random.split(jax.random.PRNGKey(1), 200_000)
     z = np.asarray(jax.jit(jax.vmap(lambda k: partner.init(partner.select(params, 1), k)[0]))(keys), np.float64)
     cov = np.asarray(stats["cov"])
@@ -169,7 +170,8 @@ def test_diagonal_samplers_draw_exactly_the_z_of_before():
     mean, std = rng.normal(size=3).astype(np.float32), rng.uniform(0.1, 3.0, 3).astype(np.float32)
     vae = VAE(None, "cramped_room", "old", 100, NET, init_vae(NET, jax.random.PRNGKey(0), jnp.zeros(96)),
               {"samplers": {"human_diag": {"mean": mean.tolist(), "std": std.tolist()}}})
-    partner, params = vae_agent(vae, ("prior", "human_diag"))
+    agent = vae_agent(vae, ("prior", "human_diag"))
+    partner, params = agent.partner, agent.params
     keys = jax.random.split(jax.random.PRNGKey(2), 64)
     for index, (m, s) in enumerate([(np.zeros(3, np.float32), np.ones(3, np.float32)), (mean, std)]):
         before = jax.vmap(lambda k: m + s * jax.random.normal(k, (3,)))(keys)
@@ -186,7 +188,7 @@ def test_diagonal_samplers_draw_exactly_the_z_of_before():
 def test_vae_source_with_the_aggregate_sampler_loads(official):
     vae = official[0]
     loaded = PartnerSource.parse(f"vae:{vae.path}:aggregate").load()
-    assert loaded.identities == ("aggregate",) and loaded.info["sampler"] == "aggregate"
+    assert loaded.identities == ("aggregate",) and loaded.description["sampler"] == "aggregate"
     np.testing.assert_array_equal(np.asarray(loaded.params["scale"][0]), vae.sampler("aggregate")[1])
     np.testing.assert_array_equal(np.asarray(loaded.params["mean"][0]), vae.sampler("aggregate")[0])
 

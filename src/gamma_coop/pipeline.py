@@ -32,7 +32,7 @@ from gamma_coop.generative.vae import SCHEDULES
 from gamma_coop.presets import (MEP_ENTROPY_ALPHA, comedi_config, cooperator_config, run_sizes,
                                 selfplay_config, vae_config)
 from gamma_coop.rl.ppo import PPOConfig
-from gamma_coop.sources import PartnerSource, population_partner
+from gamma_coop.sources import PartnerSource, population_agent
 
 
 @dataclasses.dataclass(frozen=True)
@@ -524,7 +524,7 @@ def _evaluation_stage(stages: Stages, cfg: RunConfig, name: str, coop: Path, eva
     seed = stage_seed(cfg.seed, "evaluation")
 
     def build(path, resume, console):
-        partners = {k: load_population(d).partner(which) for k, (d, which) in evaluators.items()}
+        partners = {k: load_population(d).agent(which) for k, (d, which) in evaluators.items()}
         result = evaluate_cooperator(coop, partners, episodes=cfg.eval_episodes, curve_episodes=cfg.curve_episodes,
                                      seed=seed, console=console)
         atomic_write_bytes(path, json.dumps(result).encode())
@@ -542,7 +542,7 @@ def _figures_stage(plan: _Plan, results: dict) -> dict:
     """The latent picture of the FCP VAE and a GIF of the best Cooperator (by its final score with the human
     proxy, or the held-out agents without one) with that partner."""
     from gamma_coop.data import human
-    from gamma_coop.partners.rollout import Agent, episode_gif
+    from gamma_coop.partners.rollout import episode_gif
     from gamma_coop.generative.latent import latent_picture, selfplay_episodes
     from gamma_coop.generative.vae import load_vae
     from gamma_coop.overcooked import Overcooked
@@ -574,7 +574,7 @@ def _figures_stage(plan: _Plan, results: dict) -> dict:
         coop = load_population(Path(results["methods"][best]["path"]))
         other_dir, which = (bc_dirs["test"], "all") if partner == "bc_test" else (fcp_dir, "heldout")
         env = Overcooked(coop.layout, coop.dynamics, horizon=coop.horizon)
-        episode_gif(env, Agent(*population_partner(coop)), Agent(*load_population(other_dir).partner(which)),
+        episode_gif(env, population_agent(coop), load_population(other_dir).agent(which),
                     best_seed, 0, path / "best_cooperator.gif", jax.random.PRNGKey(seed))
 
     config = {"best": best, "seed": best_seed, "partner": partner,

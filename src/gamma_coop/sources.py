@@ -10,8 +10,9 @@ the pipeline, Cooperator training and the study.
     scripted:random | scripted:ACTION   uniformly random, or always one action (N S E W STAY INTERACT)
     human                    a person (a study's human-human round); never loaded as a Partner
 
-`gamma eval` also takes a bare `DIR[:WHICH]` for `population:DIR[:WHICH]`. `PartnerSource.parse(spec).load()` gives a `Loaded`:
-the Partner, its params (stacked over identities), the identities' names and the game it was trained on.
+`gamma eval` also takes a bare `DIR[:WHICH]` for `population:DIR[:WHICH]`. `load(spec)` (or
+`PartnerSource.parse(spec).load()`) gives an `Agent`: the Partner, its params (stacked over identities), the
+identities' names and the game it was trained on.
 """
 
 from __future__ import annotations
@@ -24,13 +25,13 @@ from typing import Optional
 
 import jax.numpy as jnp
 
-from gamma_coop.artifacts import CheckpointError
+from gamma_coop.artifacts import CheckpointError, read_manifest
 from gamma_coop.generative.partner import vae_agent
 from gamma_coop.generative.vae import load_vae
 from gamma_coop.overcooked import ACTION_NAMES
-from gamma_coop.partners.base import Partner, constant_partner, random_partner
+from gamma_coop.partners.agent import Agent
+from gamma_coop.partners.base import constant_partner, random_partner
 from gamma_coop.partners.population import Population, load_population
-from gamma_coop.partners.rollout import Agent
 from gamma_coop.partners.zcond import online_encoder, zcond_partner
 from gamma_coop.zoo import ZooError, zoo_path
 
@@ -40,14 +41,20 @@ _NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")  # a member id or a sampler name
 
 
 class SourceError(ValueError):
-    """A partner source that cannot be parsed or loaded; the message names the source and the problem."""
+    """A partner source that cannot be parsed or loaded: `source` and `problem`, named in the message as a
+    partner source (the study names them as an agent source, `study.agents`)."""
+
+    def __init__(self, source, problem: str):
+        self.source, self.problem = str(source), problem
+        super().__init__(f"partner source {self.source!r}: {problem}")
 
 
 @dataclasses.dataclass(frozen=True)
 class PartnerSource:
     kind: str        # population | vae | scripted | human
-    path: str = ""   # population, vae: the artifact directory
-    which: str = ""  # population: member id or selection ("": the caller's default); vae: sampler; scripted: action
+    path: str = ""   # population, zoo, vae: the artifact directory
+    which: str = ""  # population: member id or selection ("": the caller's default); zoo: LAYOUT/METHOD; vae:
+                     # sampler; scripted: action
 
     @classmethod
     def parse(cls, spec: str, bare: Optional[str] = None) -> "PartnerSource":
@@ -58,27 +65,27 @@ class PartnerSource:
         kind, _, rest = spec.partition(":")
         if kind not in KINDS:
             if bare is None:
-                raise SourceError(f"partner source {spec!r}: unknown kind {kind!r}; use population:DIR[:WHICH], "
+                raise SourceError(spec, f"unknown kind {kind!r}; use population:DIR[:WHICH], "
                                   f"zoo:LAYOUT/METHOD, vae:DIR[:SAMPLER], scripted:random|ACTION or {HUMAN!r}")
             kind, rest = bare, spec
         if kind == HUMAN or not rest:
-            raise SourceError(f"partner source {spec!r}: expected {kind}:" + {
+            raise SourceError(spec, f"expected {kind}:" + {
                 "population": "DIR[:WHICH]", "zoo": "LAYOUT/METHOD", "vae": "DIR[:SAMPLER]",
                 "scripted": "random|ACTION", HUMAN: ""}[kind])
         if kind == "zoo":
             try:
-                zoo_path(rest)  # ships, or the error lists what does
+                return cls(kind, str(zoo_path(rest)), rest)  # ships, or the error lists what does
             except ZooError as err:
-                raise SourceError(f"partner source {spec!r}: {err}") from None
-        if kind in ("scripted", "zoo"):  # a name, not a path
+                raise SourceError(spec, str(err)) from None
+        if kind == "scripted":  # a name, not a path
             return cls(kind, "", rest)
         path, which = rest, ""
         if ":" in rest and not Path(rest).exists():
             path, _, which = rest.rpartition(":")
             if not _NAME.match(which):
-                raise SourceError(f"partner source {spec!r}: bad member id or sampler {which!r}")
+                raise SourceError(spec, f"bad member id or sampler {which!r}")
         if not path:
-            raise SourceError(f"partner source {spec!r}: no directory")
+            raise SourceError(spec, "no directory")
         return cls(kind, path, which or ("prior" if kind == "vae" else ""))
 
     def __str__(self) -> str:
@@ -95,64 +102,63 @@ class PartnerSource:
             return None
         names = {n.lower(): i for i, n in enumerate(ACTION_NAMES)}
         if self.which.lower() not in names:
-            raise SourceError(f"partner source {self}: scripted agents are random or one of {', '.join(ACTION_NAMES)}")
+            raise SourceError(self, f"scripted agents are random or one of {', '.join(ACTION_NAMES)}")
         return names[self.which.lower()]
 
-    def load(self, default: str = "train", temperature: float = 1.0) -> "Loaded":
-        """The source as a Partner. `default` is the population members taken when the source names none."""
-        try:
-            if self.kind in ("population", "zoo"):
-                pop = load_population(zoo_path(self.which) if self.kind == "zoo" else Path(self.path))
-                which = "all" if self.kind == "zoo" else self.which or default
-                partner, params = population_partner(pop, which)
-                ids = tuple(pop.members[i].id for i in pop.indices(which))
-                return Loaded(self, partner, params, ids, pop.layout, pop.dynamics, pop.horizon,
-                              {"method": pop.method, "members": list(ids)}, pop)
-            if self.kind == "vae":
-                vae = load_vae(Path(self.path))
-                partner, params = vae_agent(vae, (self.which,), temperature)
-                return Loaded(self, partner, params, (self.which,), vae.layout, vae.dynamics, vae.horizon,
-                              {"method": "vae", "sampler": self.which})
-        except (CheckpointError, ValueError) as err:
-            raise SourceError(f"partner source {self}: {err}") from None
+    def load(self, default: str = "train", temperature: float = 1.0) -> Agent:
+        """The source as an Agent. `default` is the population members taken when the source names none."""
+        if self.kind == HUMAN:
+            raise SourceError(self, "a human partner is not loaded as an agent")
         if self.kind == "scripted":
             action = self.scripted_action
-            partner = random_partner() if action is None else constant_partner(action)
-            return Loaded(self, partner, jnp.zeros((1, 1)), (self.which,), None, None, None, {"method": "scripted"})
-        raise SourceError("a human partner is not loaded as an agent")
+            agent = Agent(random_partner() if action is None else constant_partner(action), jnp.zeros((1, 1)),
+                          (self.which,), description={"method": "scripted"})
+            return dataclasses.replace(agent, source=str(self))
+        try:
+            if self.kind == "vae":
+                agent = vae_agent(load_vae(Path(self.path)), (self.which,), temperature)
+            else:
+                agent = population_agent(self.population(), "all" if self.kind == "zoo" else self.which or default)
+        except (CheckpointError, ValueError) as err:
+            raise SourceError(self, str(err)) from None
+        return dataclasses.replace(agent, source=str(self))
+
+    def trained_on(self) -> Optional[str]:
+        """The layout a population, zoo or VAE source was trained on, read off its manifest (nothing else is
+        loaded); None for scripted and human ones, which play any layout."""
+        if self.kind in ("scripted", HUMAN):
+            return None
+        try:
+            return read_manifest(Path(self.path), "VAE" if self.kind == "vae" else "population",
+                                 lambda m: str(m["layout"]))[1]
+        except CheckpointError as err:
+            raise SourceError(self, str(err)) from None
+
+    def population(self) -> Population:
+        """The population a population: or zoo: source names (its artifact, not yet an Agent)."""
+        if self.kind not in ("population", "zoo"):
+            raise SourceError(self, "not a population directory (or zoo:LAYOUT/METHOD)")
+        try:
+            return load_population(Path(self.path))
+        except CheckpointError as err:
+            raise SourceError(self, str(err)) from None
 
 
-@dataclasses.dataclass(frozen=True)
-class Loaded:
-    source: PartnerSource
-    partner: Partner
-    params: object                   # stacked over identities, as Partner.select expects
-    identities: tuple[str, ...]      # the names of the identities, in index order
-    layout: Optional[str]            # the game it was trained on; None: any (scripted)
-    dynamics: Optional[str]
-    horizon: Optional[int]
-    info: dict                       # what the source is (method, members or sampler), for manifests
-    population: Optional[Population] = None
-
-    @property
-    def agent(self) -> Agent:
-        return Agent(self.partner, self.params)
-
-    def check_layout(self, layout: str) -> None:
-        if self.layout is not None and self.layout != layout:
-            raise SourceError(f"{self.source}: partners of {self.layout}, not of {layout}")
+def load(spec: str, default: str = "train", temperature: float = 1.0, bare: Optional[str] = None) -> Agent:
+    """The Agent a partner source names, parsed and loaded once (see `PartnerSource.parse` and `.load`)."""
+    return PartnerSource.parse(spec, bare).load(default, temperature)
 
 
-def population_partner(pop: Population, which: str = "all", params=None) -> tuple[Partner, object]:
-    """(Partner, params) of a population's chosen members; `params` replaces the final params (a snapshot, for
-    learning curves). A z-conditioned Cooperator also gets the encoder of the VAE it infers its partner's z with."""
+def population_agent(pop: Population, which: str = "all", params=None) -> Agent:
+    """A population's chosen members as an Agent (`Population.agent`); `params` replaces the final params (a
+    snapshot, for learning curves). A z-conditioned Cooperator also gets the encoder of the VAE it infers its
+    partner's z with."""
     if pop.context is None:
-        return pop.partner(which, params=params)
+        return pop.agent(which, params=params)
     path = Path(pop.context["vae"])
     vae = _context_vae(path, (path / "manifest.json").stat().st_mtime_ns)
-    members = pop.select(which, params)
-    return (zcond_partner(pop.net, len(pop.indices(which)), online_encoder(vae.net)),
-            {"policy": members, "context": vae.params["encoder"]})
+    partner = zcond_partner(pop.net, len(pop.indices(which)), online_encoder(vae.net))
+    return pop.as_agent(partner, {"policy": pop.select(which, params), "context": vae.params["encoder"]}, which)
 
 
 @functools.lru_cache(maxsize=8)

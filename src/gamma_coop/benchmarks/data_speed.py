@@ -14,7 +14,7 @@ from gamma_coop.data import load_trajectories, save_trajectories
 from gamma_coop.data.sequences import to_sequences
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import random_partner
-from gamma_coop.partners.rollout import Agent
+from gamma_coop.partners import Agent
 from gamma_coop.populations.dataset import collect
 
 

@@ -32,7 +32,7 @@ from gamma_coop.generative.vae import gaussian_kl, make_train_step, optimizer
 from gamma_coop.nets.vae import Decoder, Encoder, init_vae
 from gamma_coop.overcooked import Overcooked, example_obs
 from gamma_coop.partners import random_partner
-from gamma_coop.partners.rollout import Agent
+from gamma_coop.partners import Agent
 from gamma_coop.populations.dataset import played_trajectories
 
 

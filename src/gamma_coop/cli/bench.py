@@ -127,12 +127,11 @@ def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
     """The trajectory store at scale: size and save / load time of N episodes, beside the size of their
     lossless observations (what storing observations instead of replaying them would cost)."""
     from gamma_coop.benchmarks import data_speed
-    from gamma_coop.partners.rollout import Agent
     agent = member_ids = None
     if population_dir is not None:
         pop, _ = population(str(population_dir))
         layout = pop.layout
-        agent, member_ids = Agent(*pop.partner("all")), [m.id for m in pop.members]
+        agent, member_ids = pop.agent("all"), [m.id for m in pop.members]
     game(layout, None)
     with working(f"collecting, saving and loading {episodes:,} episodes"):
         r = data_speed.store_roundtrip(layout, episodes, out, agent, member_ids)

@@ -102,12 +102,21 @@ def population(spec: str):
     from gamma_coop.sources import PartnerSource, SourceError
     try:
         source = PartnerSource.parse(spec, bare="population")
-        if source.kind not in ("population", "zoo"):
-            raise SourceError(f"{spec}: not a population directory (or zoo:LAYOUT/METHOD)")
-        pop = source.load(default="all").population
+        pop = source.population()
     except SourceError as err:
         fail(str(err))
     return pop, (pop.indices(source.which)[0] if source.which in [m.id for m in pop.members] else pop.best_member())
+
+
+def agent(spec: str):
+    """(Agent of all its members, the member index it plays) of a source as `population` takes; parsed once,
+    loaded once."""
+    from gamma_coop.sources import SourceError, population_agent
+    pop, index = population(spec)
+    try:
+        return population_agent(pop, "all"), index
+    except (SourceError, ValueError) as err:  # a z-conditioned Cooperator whose VAE cannot be read
+        fail(f"{spec}: {err}")
 
 
 def trajectories(spec: str, layout: Optional[str] = None, split: Optional[str] = None):

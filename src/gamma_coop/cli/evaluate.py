@@ -8,15 +8,16 @@ from typing import Optional
 import typer
 from rich.table import Table
 
-from gamma_coop.cli.common import SEED, WRITABLE_FILE, WRITABLE_FOLDER, console, fail, game, population, working
+from gamma_coop.cli.common import (SEED, WRITABLE_FILE, WRITABLE_FOLDER, agent, console, fail, game, population,
+                                   working)
 
 app = typer.Typer(help="Evaluate agents: a pair (both seats), or a population's cross-play matrix.")
 
 
 @app.callback(invoke_without_command=True)
 def eval_pair(ctx: typer.Context,
-              a: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
-              b: Optional[str] = typer.Option(None, help="population dir, or DIR:MEMBER_ID"),
+              a: Optional[str] = typer.Option(None, help="population dir, DIR:MEMBER_ID or zoo:LAYOUT/METHOD"),
+              b: Optional[str] = typer.Option(None, help="population dir, DIR:MEMBER_ID or zoo:LAYOUT/METHOD"),
               episodes: int = typer.Option(50, min=2, help="episodes per seat order"),
               gif: Optional[Path] = typer.Option(None, help="also write a GIF of one episode (a in seat 0)",
                                                 callback=WRITABLE_FILE),
@@ -25,19 +26,18 @@ def eval_pair(ctx: typer.Context,
     if ctx.invoked_subcommand is not None:
         return
     if a is None or b is None:
-        fail("give --a and --b (population dirs or DIR:MEMBER_ID), or a subcommand: gamma eval crossplay DIR")
+        fail("give --a and --b (population dirs, DIR:MEMBER_ID or zoo:LAYOUT/METHOD), or a subcommand: "
+             "gamma eval crossplay DIR")
     import jax
 
-    from gamma_coop.partners.rollout import Agent, episode_gif, evaluate_pair
-    from gamma_coop.sources import population_partner
-    pop_a, ia = population(a)
-    pop_b, ib = population(b)
-    if pop_a.layout != pop_b.layout or pop_a.dynamics != pop_b.dynamics:
-        fail(f"the agents were trained on different games: {pop_a.layout}/{pop_a.dynamics} vs "
-             f"{pop_b.layout}/{pop_b.dynamics}")
-    env = game(pop_a.layout, pop_a.dynamics, pop_a.horizon)
-    agent_a, agent_b = (Agent(*population_partner(pop)) for pop in (pop_a, pop_b))
-    name_a, name_b = f"{pop_a.path}:{pop_a.members[ia].id}", f"{pop_b.path}:{pop_b.members[ib].id}"
+    from gamma_coop.partners.rollout import episode_gif, evaluate_pair
+    agent_a, ia = agent(a)
+    agent_b, ib = agent(b)
+    if agent_a.layout != agent_b.layout or agent_a.dynamics != agent_b.dynamics:
+        fail(f"the agents were trained on different games: {agent_a.layout}/{agent_a.dynamics} vs "
+             f"{agent_b.layout}/{agent_b.dynamics}")
+    env = game(agent_a.layout, agent_a.dynamics, agent_a.horizon)
+    name_a, name_b = (f"{x.population.path}:{x.identities[i]}" for x, i in ((agent_a, ia), (agent_b, ib)))
     with working(f"playing {2 * episodes} episodes on {env.layout.name}"):
         result = evaluate_pair(env, agent_a, agent_b, episodes, jax.random.PRNGKey(seed), ia, ib)
     console.print(f"{name_a} + {name_b} on {env.layout.name}: {result.mean:.1f} +- {result.se:.1f} "

@@ -92,7 +92,7 @@ def train_cooperator(job: CooperatorJob, out: Path, resume: bool = False,
     partners = job.source.load(default="train", temperature=job.temperature)
     partners.check_layout(job.layout)
     partner, partner_params = partners.partner, partners.params
-    info = {"source": str(job.source), "dynamics": partners.dynamics, **partners.info}
+    info = {"source": str(job.source), "dynamics": partners.dynamics, **partners.description}
     env = Overcooked(job.layout, partners.dynamics, horizon=job.ppo.horizon)
     context, context_params, extra = None, None, {}
     if job.context_vae:

@@ -19,9 +19,10 @@ from rich.console import Console
 from gamma_coop.artifacts import load_checkpoint
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.population import load_population
-from gamma_coop.partners.rollout import Agent, play
+from gamma_coop.partners import Agent
+from gamma_coop.partners.rollout import play
 from gamma_coop.progress import track
-from gamma_coop.sources import population_partner
+from gamma_coop.sources import population_agent
 from gamma_coop.tblog import EventLog
 
 EVALUATION = "evaluation.json"
@@ -45,14 +46,14 @@ def partner_key(key, name: str):
     return jax.random.fold_in(key, zlib.crc32(name.encode()) & 0x7FFFFFFF)
 
 
-def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: int = 50, curve_episodes: int = 8,
+def evaluate_cooperator(path: Path, evaluators: dict[str, Agent], *, episodes: int = 50, curve_episodes: int = 8,
                         seed: int = 0, console: Optional[Console] = None) -> dict:
     """{"final": {name: [per seed]}, "curve": {"env_steps": [...], name: [[per seed] per point]}} for the
-    Cooperator artifact in `path`; evaluators maps a name to (Partner, params)."""
+    Cooperator artifact in `path`; evaluators maps a name to an Agent."""
     pop = load_population(Path(path))
     env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
     seeds = len(pop.members)
-    coop_partner, final_params = population_partner(pop, "all")
+    final = population_agent(pop, "all")
     snapshots = sorted((Path(path) / "train" / "snapshots").glob("*.npz"))
     ppo = pop.manifest["config"]["ppo"]
     steps_per_call = ppo["num_envs"] * ppo["num_steps"] * ppo["updates_per_call"]
@@ -60,27 +61,25 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, tuple], *, episodes: i
     curve = {"env_steps": [], **{name: [] for name in evaluators}}
     with track(f"evaluate {path.name}", len(snapshots) + 1, "checkpoints", console=console) as update:
         for i, snap in enumerate(snapshots):
-            _, params = population_partner(pop, "all", params=load_checkpoint(snap, pop.params)[0])
+            snapshot = population_agent(pop, "all", params=load_checkpoint(snap, pop.params)[0])
             curve["env_steps"].append(int(snap.stem) * steps_per_call)
-            for name, (partner, pparams) in evaluators.items():
-                r = seed_returns(env, Agent(coop_partner, params), seeds, Agent(partner, pparams),
-                                 partner.num_identities, curve_episodes,
+            for name, partner in evaluators.items():
+                r = seed_returns(env, snapshot, seeds, partner, partner.partner.num_identities, curve_episodes,
                                  jax.random.fold_in(partner_key(curve_key, name), i))
                 curve[name].append(r.tolist())
             update(f"{curve['env_steps'][-1]:,} steps")
-        final = {}
+        scores = {}
         rounds = -(-episodes // curve_episodes)  # batches of the curve's shape: no new compilation
-        for name, (partner, pparams) in evaluators.items():
-            r = [seed_returns(env, Agent(coop_partner, final_params), seeds, Agent(partner, pparams),
-                              partner.num_identities, curve_episodes,
+        for name, partner in evaluators.items():
+            r = [seed_returns(env, final, seeds, partner, partner.partner.num_identities, curve_episodes,
                               jax.random.fold_in(partner_key(final_key, name), k))
                  for k in range(rounds)]
-            final[name] = np.mean(r, 0).tolist()
+            scores[name] = np.mean(r, 0).tolist()
         update("final")
     if snapshots:  # a Cooperator trained here: its curves beside its training curves, per seed
         events = EventLog(Path(path) / "train")
         events.write((f"run{r}", f"evaluation/{name}", returns[r], steps) for name in evaluators
                      for steps, returns in zip(curve["env_steps"], curve[name]) for r in range(seeds))
         events.close()
-    return {"final": final, "curve": curve, "episodes": rounds * curve_episodes, "curve_episodes": curve_episodes,
+    return {"final": scores, "curve": curve, "episodes": rounds * curve_episodes, "curve_episodes": curve_episodes,
             "members": [m.id for m in pop.members]}

@@ -49,7 +49,7 @@ from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.nets.vae import VAEConfig, encode
 from gamma_coop.overcooked import EVENTS, Overcooked
 from gamma_coop.partners.population import Member
-from gamma_coop.partners.rollout import Agent
+from gamma_coop.partners import Agent
 from gamma_coop.populations.dataset import pair_schedule, played_trajectories
 
 K_NEIGHBOURS = 5
@@ -250,12 +250,12 @@ def coverage_sets(vae: VAE, population, humans: list[Trajectory] | None = None, 
     if len(heldout) == 0:
         raise ValueError(f"{population.path}: no held-out members to measure coverage against")
     env = Overcooked(population.layout, population.dynamics, horizon=population.horizon)
-    members = Agent(*population.partner("train"))
+    members = population.agent("train")
     n_train = members.partner.num_identities
     sets = {
-        "H_heldout": _with_members(env, members, Agent(*population.partner("heldout")), np.arange(len(heldout)),
+        "H_heldout": _with_members(env, members, population.agent("heldout"), np.arange(len(heldout)),
                                    episodes, (seed, 0), "H_heldout"),
-        "G_vae": _with_members(env, members, Agent(*vae_agent(vae, ("prior",))), np.zeros(1, int), episodes,
+        "G_vae": _with_members(env, members, vae_agent(vae, ("prior",)), np.zeros(1, int), episodes,
                                (seed, 1), "G_vae"),
     }
     for i, name in enumerate(("G_pop", "R_train")):

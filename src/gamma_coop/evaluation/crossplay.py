@@ -13,7 +13,7 @@ from gamma_coop.evaluation.diversity import crossplay_gap, tomato_share
 from gamma_coop.evaluation.plots import crossplay_heatmap
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.population import Population
-from gamma_coop.partners.rollout import Agent, crossplay
+from gamma_coop.partners.rollout import crossplay
 
 
 def population_crossplay(pop: Population, episodes: int, seed: int, out: Path) -> dict:
@@ -21,7 +21,7 @@ def population_crossplay(pop: Population, episodes: int, seed: int, out: Path) -
     record (labels: member ids, * for held-out ones; mean and se [M, M] with seat 0 on the rows)."""
     env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
     labels = [m.id + ("*" if m.heldout else "") for m in pop.members]
-    mean, se, events = crossplay(env, Agent(*pop.partner()), len(labels), episodes, jax.random.PRNGKey(seed))
+    mean, se, events = crossplay(env, pop.agent(), len(labels), episodes, jax.random.PRNGKey(seed))
     finals = [i for i, m in enumerate(pop.members) if m.checkpoint == "final"]
     share = tomato_share(events)
     record = {"members": labels, "mean": mean.tolist(), "se": se.tolist(), "episodes": episodes,

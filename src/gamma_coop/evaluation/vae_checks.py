@@ -17,7 +17,7 @@ from gamma_coop.generative.vae import ACCURACY_MODES, VAE, action_accuracy, eval
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.bc import bc_accuracy
 from gamma_coop.partners.population import Population
-from gamma_coop.partners.rollout import Agent, mean_se, play
+from gamma_coop.partners.rollout import mean_se, play
 from gamma_coop.populations.dataset import pair_schedule
 
 
@@ -55,9 +55,9 @@ def vae_with_population(model: VAE, pop: Population, sampler: str = "prior", epi
     if (pop.layout, pop.dynamics) != (model.layout, model.dynamics):
         raise ValueError(f"the VAE plays {model.layout}/{model.dynamics}, the population {pop.layout}/{pop.dynamics}")
     env = Overcooked(pop.layout, pop.dynamics, horizon=pop.horizon)
-    members = Agent(*pop.partner("train"))
+    members = pop.agent("train")
     m = members.partner.num_identities
-    partner = Agent(*vae_agent(model, (sampler,), temperature))
+    partner = vae_agent(model, (sampler,), temperature)
     key = jax.random.PRNGKey(seed)
     pairs = pair_schedule(m, m * m * episodes, np.random.default_rng(seed))  # every ordered pair `episodes` times
     xp_returns, _, _ = play(env, members, members, pairs, jax.random.fold_in(key, 1))

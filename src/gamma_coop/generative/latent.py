@@ -63,10 +63,9 @@ def selfplay_episodes(population, which: str = "train", episodes: int = 4, seed:
     import jax
 
     from gamma_coop.overcooked import Overcooked
-    from gamma_coop.partners.rollout import Agent
     from gamma_coop.populations.dataset import played_trajectories
     env = Overcooked(population.layout, population.dynamics, horizon=population.horizon)
-    agent = Agent(*population.partner(which))
+    agent = population.agent(which)
     ids = np.repeat(np.arange(agent.partner.num_identities), episodes)
     names = [population.members[i].id for i in population.indices(which)]
     return played_trajectories(env, agent, agent, np.stack([ids, ids], 1), jax.random.PRNGKey(seed),
@@ -83,7 +82,6 @@ def latent_picture(vae: VAE, population_trajectories: list, humans: dict, popula
 
     from gamma_coop.populations.dataset import played_trajectories
     from gamma_coop.data.sequences import to_sequences
-    from gamma_coop.partners.rollout import Agent
     from gamma_coop.generative.partner import vae_agent
     from gamma_coop.overcooked import Overcooked
     points, groups = [], []
@@ -97,9 +95,9 @@ def latent_picture(vae: VAE, population_trajectories: list, humans: dict, popula
     for label, trajs in humans.items():
         add(trajs, lambda meta, p, label=label: label)
     env = Overcooked(population.layout, population.dynamics, horizon=population.horizon)
-    members = Agent(*population.partner("train"))
+    members = population.agent("train")
     for model, name in partners:
-        partner = Agent(*vae_agent(model, (name,)))
+        partner = vae_agent(model, (name,))
         ids = np.stack([np.arange(per_source) % members.partner.num_identities, np.zeros(per_source, int)], 1)
         played = played_trajectories(env, members, partner, ids, jax.random.PRNGKey(seed + 7),
                                      lambda row, name=name: {"sampler": name})

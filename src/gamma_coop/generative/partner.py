@@ -16,6 +16,7 @@ import numpy as np
 
 from gamma_coop.generative.vae import VAE, sample_latent
 from gamma_coop.nets.vae import Decoder, VAEConfig
+from gamma_coop.partners.agent import Agent
 from gamma_coop.partners.base import Partner
 
 
@@ -39,10 +40,11 @@ def vae_partner(net: VAEConfig, num_samplers: int = 1, temperature: float = 1.0)
     return Partner("vae", num_samplers, init, act, net.obs, select)
 
 
-def vae_agent(vae: VAE, samplers=("prior",), temperature: float = 1.0) -> tuple[Partner, dict]:
-    """(Partner, params) with one identity per named sampler of `vae`."""
+def vae_agent(vae: VAE, samplers=("prior",), temperature: float = 1.0) -> Agent:
+    """An Agent with one identity per named sampler of `vae`."""
     means, scales = zip(*(vae.sampler(s) for s in samplers))
     params = {"decoder": vae.params["decoder"], "mean": jnp.asarray(np.stack(means)),
               "scale": jnp.asarray(np.stack(scales))}
     # cached by net: decoders of one net share a Partner, hence one compiled rollout
-    return vae_partner(vae.net, len(samplers), float(temperature)), params
+    return Agent(vae_partner(vae.net, len(samplers), float(temperature)), params, tuple(samplers), vae.layout,
+                 vae.dynamics, vae.horizon, {"method": "vae", "sampler": ",".join(samplers)})

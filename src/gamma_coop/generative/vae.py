@@ -11,7 +11,7 @@ epoch's model is kept. `kl_target` (32 by default, 7 for forced_coordination wit
 the model the artifact serves. The config's `schedule` says how beta moves and which epoch is kept:
 
 * "band" (ours, the default): beta follows `beta_schedule` (below); the kept model has the best validation
-  log-likelihood among the epochs whose validation KL lies in [KL_BAND x target, target) (among those under the
+  log-likelihood among the epochs whose validation KL lies in [SERVED_KL_FLOOR x target, target) (among those under the
   target when none does);
 * "official" (the official code's): beta linear from `beta_start` to `beta_end` (0.01 -> 1) over the epochs, and
   the kept model has the best validation log-likelihood among the epochs whose KL is under the target, with no
@@ -22,9 +22,9 @@ so its beta_schedule is one of:
 
 * "kl" (training a VAE): `warmup_epochs` at `beta_start` (0.01: the latent is nearly free, so the encoder learns
   to use it and KL rises well above the target), then after every epoch beta moves one step, times or divided by
-  `beta_step`, towards holding validation KL inside `kl_band` x the target: up while KL is above the band, down
-  while below, kept while inside, always within [beta_min, beta_end] (beta_min 1e-4: on some layouts, e.g.
-  multi_strategy_counter, KL stays under the band at 0.01). The paper's schedule is linear in epochs
+  `beta_step`, towards holding validation KL inside `beta_control_band` x the target: up while KL is above the
+  band, down while below, kept while inside, always within [beta_min, beta_end] (beta_min 1e-4: on some
+  layouts, e.g. multi_strategy_counter, KL stays under the band at 0.01). The paper's schedule is linear in epochs
   "to control a target value for the KL"; geometric steps reach the needed beta, which can be anywhere in
   1e-4 .. 1, in a few epochs. KL answers beta with a lag of an epoch or two, so it can overshoot the band; the
   selection's band (above) is what makes the served model one whose KL is near its target;
@@ -60,7 +60,7 @@ from gamma_coop.progress import track
 from gamma_coop.training import ResumableRun
 
 VAE_FORMAT = "gamma-vae-v2"  # v2: the GRU written out (sequences hoist its input half), new parameter names
-KL_BAND = 0.7  # a served model's validation KL should lie in [KL_BAND x target, target)
+SERVED_KL_FLOOR = 0.7  # "band": a served model's validation KL lies in [SERVED_KL_FLOOR x target, target)
 KL_TARGETS = (1, 2, 3, 5, 7, 10, 15, 22, 32, 46, 68, 100, 150)
 SCHEDULES = ("band", "official")
 MODELS = "models.npz"
@@ -85,7 +85,7 @@ class VAETrainConfig:
     beta_schedule: str = "kl"     # "kl" (controlled towards the KL target) or "linear"; "official" makes it linear
     warmup_epochs: int = 3        # "kl": epochs at beta_start before the control starts
     beta_step: float = 1.5        # "kl": the factor of one step
-    kl_band: tuple[float, float] = (0.75, 0.95)  # "kl": where validation KL is held, as fractions of kl_target
+    beta_control_band: tuple[float, float] = (0.75, 0.95)  # "kl": where validation KL is held, x kl_target
     chunk: int = 100
     val_fraction: float = 0.3     # of the trajectories (both players of a trajectory stay on one side)
     val_windows: int = 2048       # a fixed random subset of the validation windows, measured every epoch
@@ -109,9 +109,9 @@ class VAETrainConfig:
             raise ValueError(f"beta_schedule must be 'kl' or 'linear', not {self.beta_schedule!r}")
         if self.beta_schedule == "kl" and not 0 < self.beta_min <= self.beta_start:
             raise ValueError(f"beta_min must be in (0, beta_start], not {self.beta_min}")
-        if not (0 < self.kl_band[0] < self.kl_band[1] <= 1) or self.beta_step <= 1:
-            raise ValueError(f"kl_band must be 0 < low < high <= 1 and beta_step > 1 (got {self.kl_band}, "
-                             f"{self.beta_step})")
+        if not (0 < self.beta_control_band[0] < self.beta_control_band[1] <= 1) or self.beta_step <= 1:
+            raise ValueError(f"beta_control_band must be 0 < low < high <= 1 and beta_step > 1 (got "
+                             f"{self.beta_control_band}, {self.beta_step})")
 
     def beta(self, epoch: int, val_kl: tuple[float, ...] = (), betas: tuple[float, ...] = ()) -> float:
         """beta for `epoch`, given the validation KL and beta of the epochs before it (the "kl" schedule's
@@ -122,15 +122,15 @@ class VAETrainConfig:
             return self.beta_start + (self.beta_end - self.beta_start) * epoch / (self.epochs - 1)
         if epoch < self.warmup_epochs or not betas:
             return self.beta_start
-        low, high = (f * self.kl_target for f in self.kl_band)
+        low, high = (f * self.kl_target for f in self.beta_control_band)
         kl, beta = val_kl[-1], betas[-1]
         beta = beta * self.beta_step if kl > high else beta / self.beta_step if kl < low else beta
         return float(min(max(beta, self.beta_min), self.beta_end))
 
     @property
-    def selection_band(self) -> Optional[float]:
+    def served_kl_floor(self) -> Optional[float]:
         """The lowest validation KL a kept model may have, as a fraction of its target (None: no lower bound)."""
-        return KL_BAND if self.schedule == "band" else None
+        return SERVED_KL_FLOOR if self.schedule == "band" else None
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -140,7 +140,7 @@ class VAETrainConfig:
         d = dict(d)
         d["net"] = VAEConfig.from_dict(d["net"])
         d["kl_targets"] = tuple(d["kl_targets"])
-        d["kl_band"] = tuple(d.get("kl_band", cls.kl_band))
+        d["beta_control_band"] = tuple(d.pop("kl_band", None) or d.get("beta_control_band", cls.beta_control_band))
         return cls(**d)
 
 
@@ -178,7 +178,7 @@ def loss_fn(cfg: VAEConfig, params, obs, actions, mask, key, beta):
     return (-recon.sum() + beta * kl.sum()) / steps, (recon.sum() / steps, kl.mean())
 
 
-def select_epochs(val_ll, val_kl, targets, band: Optional[float] = KL_BAND) -> list[Optional[int]]:
+def select_epochs(val_ll, val_kl, targets, band: Optional[float] = SERVED_KL_FLOOR) -> list[Optional[int]]:
     """For each KL target t, the epoch with the best validation log-likelihood among those whose validation KL
     lies in [band x t, t); when none does, among those under t (None when no epoch is under t). A lower KL can
     score a better likelihood (a latent the decoder barely uses generalises as well), so the band is what keeps
@@ -302,14 +302,14 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
                             "train_ll": float(train_ll), "train_kl": float(train_kl),
                             **{f"val_{k}": v for k, v in val.items()}})
             chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets,
-                                   band=cfg.selection_band)
+                                   band=cfg.served_kl_floor)
             state["kept"] = [state["params"] if c == epoch else kept for c, kept in zip(chosen, state["kept"])]
             history[-1]["served_epoch"] = chosen[served]  # the epoch the run would serve if it ended here
             run.save(state, history, epoch + 1)
             update(f"beta {beta:.3g}  val ll/step {val['ll']:.3f}  KL {val['kl']:.1f}  acc {val['accuracy']:.3f}")
 
     chosen = select_epochs([h["val_ll"] for h in history], [h["val_kl"] for h in history], cfg.kl_targets,
-                           band=cfg.selection_band)
+                           band=cfg.served_kl_floor)
     selection = [{"kl_target": t, "epoch": c, **({k: history[c][f"val_{k}"] for k in ("ll", "kl", "accuracy")}
                                                  if c is not None else {})}
                  for t, c in zip(cfg.kl_targets, chosen)]
@@ -319,7 +319,7 @@ def train_vae(seqs: Sequences, cfg: VAETrainConfig, out: Path, *, source: str, r
                               f"(lowest {min(h['val_kl'] for h in history):.1f}); train longer or pick a larger "
                               f"kl_target; the per-epoch metrics are in {out / 'metrics.csv'}")
     served_kl = history[chosen[served]]["val_kl"]
-    band = cfg.selection_band  # without a band, a KL far under the target is the rule's choice, not a warning
+    band = cfg.served_kl_floor  # without a band, a KL far under the target is the rule's choice, not a warning
     if band is not None and math.isfinite(cfg.kl_target) and served_kl < band * cfg.kl_target:
         console.print(f"[yellow]VAE: the served model's validation KL is {served_kl:.1f}, under {band} x its target "
                       f"{cfg.kl_target:g} (the highest KL of any epoch: {max(h['val_kl'] for h in history):.1f}); "

@@ -24,8 +24,8 @@ class Partner:
     obs: str = "lossless"          # the observation encoding act() reads
     select: Callable[[Any, jax.Array], Any] = None  # params, identity -> that identity's params
     # Partners that watch the other player (the z-conditioned Cooperator): after every step's actions the
-    # rollout calls hear(params_i, state, other's observation in encoding `hears`, other's action) -> state.
-    hears: Optional[str] = None
+    # rollout calls hear(params_i, state, other's observation in encoding `hear_obs`, other's action) -> state.
+    hear_obs: Optional[str] = None
     hear: Optional[Callable[[Any, Any, jax.Array, jax.Array], Any]] = None
 
     def __post_init__(self):

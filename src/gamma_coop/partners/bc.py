@@ -24,7 +24,7 @@ from gamma_coop.data.sequences import Replayer, Sequences, covering_windows, sec
 from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.population import Member, load_population, save_population
-from gamma_coop.partners.rollout import Agent, evaluate_pair
+from gamma_coop.partners.rollout import evaluate_pair
 from gamma_coop.progress import track
 from gamma_coop.training import ResumableRun
 
@@ -206,7 +206,7 @@ def fit_human_proxies(layouts: list[str], out: Path, *, episodes: int = 50, seed
                                      resume=resume, console=console).val_accuracy
         a, b = (load_population(Path(out) / layout / f"bc_{s}") for s in ("train", "test"))
         env = Overcooked(a.layout, a.dynamics, horizon=400)
-        pair = evaluate_pair(env, Agent(*a.partner()), Agent(*b.partner()), episodes, jax.random.PRNGKey(seed))
+        pair = evaluate_pair(env, a.agent(), b.agent(), episodes, jax.random.PRNGKey(seed))
         records[a.layout] = {"bc_train_val_accuracy": accuracy["train"], "bc_test_val_accuracy": accuracy["test"],
                              "pair_mean": pair.mean, "pair_se": pair.se, "episodes": 2 * episodes,
                              "published": PUBLISHED_BC_PROXY.get(a.layout)}

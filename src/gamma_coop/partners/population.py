@@ -1,6 +1,6 @@
 """Population artifacts: a directory with every member's parameters (stacked, one checkpoint file) and a
 manifest (method, layout, dynamics, members, checkpoint kinds, training returns, config, code version).
-`load_population(dir)` gives back a partner source in one call."""
+`load_population(dir).agent(which)` gives its members as an Agent."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from gamma_coop.artifacts import (CheckpointError, code_version, load_checkpoint
                                   write_manifest)
 from gamma_coop.nets.policy import NetConfig, PolicyNet, with_context
 from gamma_coop.overcooked import example_obs
+from gamma_coop.partners.agent import Agent
 from gamma_coop.partners.base import Partner, policy_partner
 
 PARAMS = "params.npz"
@@ -75,15 +76,23 @@ class Population:
             raise ValueError(f"{self.path}: the population has no {which} members")
         return jax.tree.map(lambda p: p[jnp.asarray(idx)], self.params if params is None else params)
 
-    def partner(self, which: str = "all", greedy: bool = False, params=None) -> tuple[Partner, object]:
-        """(Partner, params) over the chosen members (see `select`)."""
+    def agent(self, which: str = "all", greedy: bool = False, params=None) -> Agent:
+        """The chosen members as an Agent (see `select`)."""
         if self.context is not None:
             raise ValueError(f"{self.path}: a z-conditioned Cooperator; load it with gamma_coop.sources")
         params = self.select(which, params)
         # named by method, not by path: equal members of different artifacts share one Partner, hence one
         # compiled rollout (the pipeline evaluates a dozen Cooperators in one process)
-        return policy_partner(self.net, len(jax.tree.leaves(params)[0]), greedy, name=self.method,
-                              unstuck_steps=int(self.manifest.get("unstuck_steps", 0))), params
+        partner = policy_partner(self.net, len(jax.tree.leaves(params)[0]), greedy, name=self.method,
+                                 unstuck_steps=int(self.manifest.get("unstuck_steps", 0)))
+        return self.as_agent(partner, params, which)
+
+    def as_agent(self, partner: Partner, params, which: str = "all") -> Agent:
+        """The chosen members played by `partner` with `params` (a z-conditioned Cooperator's come from
+        `gamma_coop.sources`)."""
+        ids = tuple(self.members[i].id for i in self.indices(which))
+        return Agent(partner, params, ids, self.layout, self.dynamics, self.horizon,
+                     {"method": self.method, "members": list(ids)}, population=self)
 
 
 def save_population(path: Path, *, method: str, layout: str, dynamics: str, horizon: int, net: NetConfig,

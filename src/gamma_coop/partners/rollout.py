@@ -1,6 +1,6 @@
 """Pair agents and play whole episodes: the one evaluation rollout (any two partner sources, both seats).
 
-An *agent* here is a `Partner` with its params; every env names the identity that sits in each seat, so one
+An `Agent` (`partners.agent`) is a Partner with its params; every env names the identity that sits in each seat, so one
 jitted batch holds all the pairings of a cross-play matrix. Returns are the sparse team return over the
 horizon; event counts (EVENTS, per seat) come along for diversity measures.
 """
@@ -15,13 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from gamma_coop.overcooked import EVENTS, Overcooked, observe
-from gamma_coop.partners import Partner
-
-
-@dataclasses.dataclass(frozen=True)
-class Agent:
-    partner: Partner
-    params: object
+from gamma_coop.partners.agent import Agent
+from gamma_coop.partners.base import Partner
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1, 3, 5))
@@ -50,9 +45,9 @@ def _play(env: Overcooked, partner0: Partner, params0, partner1: Partner, params
         joint = jnp.stack(actions, 1)
         for seat, (p, sp) in enumerate(zip(partners, seat_params)):
             if p.hear is not None:
-                if p.hears not in cache:
-                    cache[p.hears] = observe(env, p.hears, states)
-                new_pstates[seat] = jax.vmap(p.hear)(sp, new_pstates[seat], cache[p.hears][:, 1 - seat],
+                if p.hear_obs not in cache:
+                    cache[p.hear_obs] = observe(env, p.hear_obs, states)
+                new_pstates[seat] = jax.vmap(p.hear)(sp, new_pstates[seat], cache[p.hear_obs][:, 1 - seat],
                                                      joint[:, 1 - seat])
         next_states, reward, info = jax.vmap(env.step)(jax.random.split(k_env, E), states, joint)
         events = jnp.stack([info["events"][name] for name in EVENTS], -1)  # [E, 2, K]

@@ -77,4 +77,4 @@ def zcond_partner(net: NetConfig, num_identities: int, context: Context, name: s
     def select(params, index):  # one encoder for every identity
         return {"policy": select_identity(params["policy"], index), "context": params["context"]}
 
-    return Partner(name, num_identities, init, act, net.obs, select=select, hears=context.obs, hear=hear)
+    return Partner(name, num_identities, init, act, net.obs, select=select, hear_obs=context.obs, hear=hear)

@@ -10,7 +10,8 @@ import numpy as np
 
 from gamma_coop.data.store import Trajectory, save_trajectories
 from gamma_coop.overcooked import Overcooked
-from gamma_coop.partners.rollout import Agent, play_joint
+from gamma_coop.partners import Agent
+from gamma_coop.partners.rollout import play_joint
 
 
 def pair_schedule(num_members: int, episodes: int, rng: np.random.Generator) -> np.ndarray:
@@ -58,7 +59,7 @@ def collect_population(pop, env: Overcooked, episodes: int, heldout_episodes: in
         members = pop.indices(split)
         if count == 0 or len(members) == 0:
             continue
-        agent = Agent(*pop.partner(split))
+        agent = pop.agent(split)
         with track(f"collect {split}", count, "episodes", console=console) as update:
             got = collect(env, agent, [pop.members[i].id for i in members], count,
                           jax.random.fold_in(jax.random.PRNGKey(seed), len(trajectories)),

@@ -1,7 +1,6 @@
-"""Agent sources for the study: a partner source (`gamma_coop.sources`: population:DIR[:MEMBER],
-vae:DIR[:SAMPLER], scripted:random | scripted:ACTION, or human for another participant) -> a `StudyAgent` (a
-Partner, its params, the identities it draws from; without a member, one of all the population's members is
-drawn per game).
+"""Agent sources for the study: a partner source (`gamma_coop.sources`: population:DIR[:MEMBER], zoo:LAYOUT/METHOD,
+vae:DIR[:SAMPLER], scripted:random | scripted:ACTION, or human for another participant) -> an `Agent` (without a
+member, one of all the population's members is drawn per game).
 
 Paths must lie under the study's agent roots: `..` and absolute paths elsewhere are refused.
 """
@@ -10,24 +9,20 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any, Optional
 
-from gamma_coop.partners import Partner
+from gamma_coop.partners import Agent
 from gamma_coop.sources import HUMAN, PartnerSource, SourceError
 
 
 class AgentSourceError(ValueError):
     """An agent source that cannot be used; the message names the source and the problem."""
 
+    def __init__(self, source: str, problem: str):
+        super().__init__(f"agent source {source!r}: {problem}")
 
-@dataclasses.dataclass(frozen=True)
-class StudyAgent:
-    source: str
-    partner: Partner
-    params: Any                       # stacked over identities, as Partner.select expects
-    identities: tuple[str, ...]       # the member ids a game draws from (one: always that member)
-    layout: Optional[str] = None      # the layout it was trained on; None: any layout
-    dynamics: Optional[str] = None
+    @classmethod
+    def of(cls, err: SourceError) -> "AgentSourceError":
+        return cls(err.source, err.problem)
 
 
 def is_human(source: str) -> bool:
@@ -40,30 +35,28 @@ def resolve_under_roots(source: str, path_text: str, base_dir: Path, roots: list
     path = (base_dir / path_text).resolve()
     if any(path.is_relative_to(root) for root in roots):
         return path
-    raise AgentSourceError(f"agent source {source!r}: {path_text!r} is outside the allowed agent roots "
-                           f"({', '.join(str(r) for r in roots)})")
+    raise AgentSourceError(source, f"{path_text!r} is outside the allowed agent roots "
+                                   f"({', '.join(str(r) for r in roots)})")
 
 
 def check_source(source: str, base_dir: Path, roots: list[Path]) -> PartnerSource:
-    """Validate a source string without loading it (the config check): kind, names, paths inside the roots.
-    Returns it parsed, its path resolved."""
+    """Validate a source string without loading it (the config check): kind, names, paths inside the roots (a
+    zoo agent ships with the package). Returns it parsed, its path resolved."""
     try:
         parsed = PartnerSource.parse(source)
         if parsed.kind == "scripted":
             parsed.scripted_action  # noqa: B018 (raises for an unknown action)
     except SourceError as err:
-        raise AgentSourceError(str(err).replace("partner source", "agent source", 1)) from None
-    if parsed.path:
+        raise AgentSourceError.of(err) from None
+    if parsed.path and parsed.kind != "zoo":
         parsed = dataclasses.replace(parsed, path=str(resolve_under_roots(source, parsed.path, base_dir, roots)))
     return parsed
 
 
-def load_agent(source: str, base_dir: Path, roots: list[Path]) -> StudyAgent:
+def load_agent(source: str, base_dir: Path, roots: list[Path]) -> Agent:
+    """The Agent of a config's source (named as written there), parsed and loaded once."""
     parsed = check_source(source, base_dir, roots)
-    if parsed.kind == HUMAN:
-        raise AgentSourceError("a human partner is not loaded as an agent")
     try:
-        loaded = parsed.load(default="all")
+        return dataclasses.replace(parsed.load(default="all"), source=source)
     except SourceError as err:
-        raise AgentSourceError(f"agent source {source!r}: {str(err).partition(': ')[2]}") from None
-    return StudyAgent(source, loaded.partner, loaded.params, loaded.identities, loaded.layout, loaded.dynamics)
+        raise AgentSourceError(source, err.problem) from None

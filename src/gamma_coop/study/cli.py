@@ -229,12 +229,13 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. z
     if layout is None:  # the agent's own game: read it after the same checks the study makes (agent roots)
         from gamma_coop.sources import SourceError
         from gamma_coop.study.agents import AgentSourceError, check_source
-        try:
+        try:  # its manifest, not the agent: the study loads it once
             parsed = check_source(agent, Path.cwd(), [(Path.cwd() / root).resolve() for root in PLAY_ROOTS])
-            layout = (None if parsed.kind in ("human", "scripted") else parsed.load(default="all").layout) \
-                or "cramped_room"
-        except (AgentSourceError, SourceError) as err:
+            layout = parsed.trained_on() or "cramped_room"
+        except AgentSourceError as err:
             _fail(str(err))
+        except SourceError as err:
+            _fail(str(AgentSourceError.of(err)))
     database = db.resolve() if db else Path(tempfile.mkdtemp(prefix="gamma-play-")) / "play.db"
     data = {"study": {"title": "gamma play", "database": f"sqlite:///{database}", "tick_ms": tick_ms,
                       "horizon": horizon, "agent_roots": PLAY_ROOTS},

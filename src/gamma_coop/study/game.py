@@ -28,7 +28,7 @@ import numpy as np
 from gamma_coop.overcooked import layouts as L
 from gamma_coop.overcooked.env import Overcooked, observe
 from gamma_coop.overcooked.state import NUM_ACTIONS, SOUP, STAY, State
-from gamma_coop.study.agents import StudyAgent
+from gamma_coop.partners import Agent
 
 
 class Engine:
@@ -93,7 +93,7 @@ class CompiledAgent:
     """An agent's jitted act for one engine: (params_i, partner_state, state, seat, key) -> action. Shared by
     every game of that agent on that layout; `warm_up` compiles it for both seats before the first game."""
 
-    def __init__(self, agent: StudyAgent, engine: Engine):
+    def __init__(self, agent: Agent, engine: Engine):
         self.agent, self.engine = agent, engine
         partner, env = agent.partner, engine.env
 
@@ -111,7 +111,7 @@ class CompiledAgent:
         if self.hears:
             def hear(params_i, partner_state, state, seat, other_action):
                 batch = jax.tree.map(lambda x: x[None], state)
-                other_obs = observe(env, partner.hears, batch)[0, 1 - seat]
+                other_obs = observe(env, partner.hear_obs, batch)[0, 1 - seat]
                 return partner.hear(params_i, partner_state, other_obs, other_action)
             self._hear = jax.jit(hear)
 

@@ -4,8 +4,9 @@ compiled and run once before the server opens, so that no game waits for a compi
 from __future__ import annotations
 
 from gamma_coop.overcooked.layouts import check_layout
+from gamma_coop.partners import Agent
 from gamma_coop.study import protocol
-from gamma_coop.study.agents import StudyAgent, is_human, load_agent
+from gamma_coop.study.agents import is_human, load_agent
 from gamma_coop.study.config import StudyConfig
 from gamma_coop.study.game import CompiledAgent, Engine, engine_for
 
@@ -15,7 +16,7 @@ class AgentPool:
 
     def __init__(self, config: StudyConfig):
         self.config = config
-        self.agents: dict[str, StudyAgent] = {}
+        self.agents: dict[str, Agent] = {}
         self.compiled: dict[tuple, CompiledAgent] = {}
 
     def conditions(self) -> set[tuple[protocol.Condition, bool]]:
