@@ -7,7 +7,8 @@ A `Partner` is a static description plus a params pytree whose leading axis inde
     init(params_i, key)                    -> partner_state
     act(params_i, partner_state, obs, key) -> (action, partner_state)
 
-`params_i = select(params, identity)` is one identity's params, `obs` one player's observation in the encoding `obs` names.
+`params_i = select(params, identity)` is one identity's params, `obs` one player's observation in the encoding
+`obs` names.
 A partner that watches the other player also has `hear(params_i, partner_state, other_obs, other_action)`, called
 by the rollout after every step's actions.
 Because identities are plain array indices, one jitted, vmapped rollout mixes any number of partners.

@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gamma_coop.overcooked import EVENTS, Overcooked, observe
+from gamma_coop.overcooked import EVENTS, Overcooked
+from gamma_coop.partners import drive
 from gamma_coop.partners.agent import Agent
 from gamma_coop.partners.base import Partner
 
@@ -26,29 +27,20 @@ def _play(env: Overcooked, partner0: Partner, params0, partner1: Partner, params
     partners, params = (partner0, partner1), (params0, params1)
     k_reset, k_init, k_run = jax.random.split(key, 3)
     states = jax.vmap(env.reset)(jax.random.split(k_reset, E))
-    seat_params = [jax.vmap(lambda i, p=p, pp=pp: p.select(pp, i))(ids[:, s])
-                   for s, (p, pp) in enumerate(zip(partners, params))]
+    seat_params = [drive.select(p, pp, ids[:, s]) for s, (p, pp) in enumerate(zip(partners, params))]
     init_keys = jax.random.split(k_init, 2 * E).reshape(2, E, -1)
-    pstates = [jax.vmap(p.init)(sp, k) for p, sp, k in zip(partners, seat_params, init_keys)]
+    pstates = [drive.start(p, sp, k) for p, sp, k in zip(partners, seat_params, init_keys)]
 
     def step(carry, key):
         states, pstates = carry
         k_act, k_env = jax.random.split(key)
-        cache = {}
-        actions, new_pstates = [], []
-        for seat, (p, sp, ps, k) in enumerate(zip(partners, seat_params, pstates, jax.random.split(k_act, 2))):
-            if p.obs not in cache:
-                cache[p.obs] = observe(env, p.obs, states)
-            a, ps = jax.vmap(p.act)(sp, ps, cache[p.obs][:, seat], jax.random.split(k, E))
-            actions.append(a)
-            new_pstates.append(ps)
-        joint = jnp.stack(actions, 1)
-        for seat, (p, sp) in enumerate(zip(partners, seat_params)):
-            if p.hear is not None:
-                if p.hear_obs not in cache:
-                    cache[p.hear_obs] = observe(env, p.hear_obs, states)
-                new_pstates[seat] = jax.vmap(p.hear)(sp, new_pstates[seat], cache[p.hear_obs][:, 1 - seat],
-                                                     joint[:, 1 - seat])
+        observations = drive.Observations(env, states)
+        seat_keys = jax.random.split(k_act, 2)
+        acted = [drive.act(p, sp, ps, observations[p.obs][:, seat], jax.random.split(seat_keys[seat], E))
+                 for seat, (p, sp, ps) in enumerate(zip(partners, seat_params, pstates))]
+        joint = jnp.stack([a for a, _ in acted], 1)
+        new_pstates = [drive.hear(p, sp, ps, observations, seat, joint)
+                       for seat, (p, sp, (_, ps)) in enumerate(zip(partners, seat_params, acted))]
         next_states, reward, info = jax.vmap(env.step)(jax.random.split(k_env, E), states, joint)
         events = jnp.stack([info["events"][name] for name in EVENTS], -1)  # [E, 2, K]
         out = (reward, events, joint.astype(jnp.int8), (states, joint) if record else None)

@@ -35,7 +35,7 @@ import optax
 
 from gamma_coop.nets.policy import NetConfig, PolicyNet, with_context
 from gamma_coop.overcooked import Overcooked, observe
-from gamma_coop.partners import Partner
+from gamma_coop.partners import Partner, drive
 
 
 @dataclasses.dataclass(frozen=True)
@@ -263,7 +263,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         ids = jax.random.categorical(k_id, jnp.log(runner.partner_probs), shape=(E,))
         ids = jnp.where(mask, ids, runner.partner_id)
         keys = jax.random.split(k_init, E * partner_slots).reshape(E, partner_slots, -1)
-        fresh = jax.vmap(lambda i, ks: jax.vmap(lambda k: partner.init(partner.select(partner_params, i), k))(ks))(
+        fresh = jax.vmap(lambda i, ks: drive.start(partner, partner.select(partner_params, i), ks, shared=True))(
             ids, keys)
         state = jax.tree.map(lambda f, old: jnp.where(_expand(mask, f), f, old), fresh, runner.partner_state)
         return runner.replace(partner_id=ids, partner_state=state)
@@ -277,8 +277,8 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         params = net.init(k_params, net.initial_hidden(E), jnp.zeros(obs.shape, obs.dtype), jnp.ones(E, bool))
         if partner is not None:
             probs = jnp.full(partner.num_identities, 1.0 / partner.num_identities)
-            dummy = jax.vmap(lambda k: partner.init(partner.select(partner_params, 0), k))(
-                jax.random.split(k_ep, partner_slots))
+            dummy = drive.start(partner, partner.select(partner_params, 0), jax.random.split(k_ep, partner_slots),
+                                shared=True)
             pstate = jax.tree.map(lambda x: jnp.broadcast_to(x, (E, *x.shape)), dummy)
         else:
             probs, pstate = jnp.ones(1), jnp.zeros((E, partner_slots))
@@ -306,7 +306,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         value = jnp.take_along_axis(values, kind_head[:, None, None], -1)[..., 0]
         return h.reshape(E, 2, H), logits.reshape(E, 2, -1), value
 
-    def slot_actions(runner, partner_params, obs_cache, learner_action, k_partner, k_coin):
+    def slot_actions(runner, partner_params, observations, learner_action, k_partner, k_coin):
         """Who plays each slot this step: (actions [E, 2], trains [E, 2], partner state). Slot A is the learner;
         slot B is the learner in self-play envs and self-play episodes, else the partner; under mixed play each
         slot is the learner or the partner by a coin per step until the switch time, the learner after it (only
@@ -315,16 +315,10 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         if partner is None:
             return learner_action, learner_plays, runner.partner_state
         states = runner.env_state
-        if partner.obs not in obs_cache:
-            obs_cache[partner.obs] = observe(env, partner.obs, states)
-        pobs = by_slot(obs_cache[partner.obs], runner.seat)[:, 2 - partner_slots:]
+        pobs = by_slot(observations[partner.obs], runner.seat)[:, 2 - partner_slots:]
         keys = jax.random.split(k_partner, E * partner_slots).reshape(E, partner_slots, -1)
-
-        def partner_act(i, s, o, k):
-            p = partner.select(partner_params, i)
-            return jax.vmap(lambda s_, o_, k_: partner.act(p, s_, o_, k_))(s, o, k)
-
-        paction, partner_state = jax.vmap(partner_act)(runner.partner_id, runner.partner_state, pobs, keys)
+        env_act = lambda i, s, o, k: drive.act(partner, partner.select(partner_params, i), s, o, k, shared=True)
+        paction, partner_state = jax.vmap(env_act)(runner.partner_id, runner.partner_state, pobs, keys)
         paction = jnp.concatenate([learner_action[:, :2 - partner_slots], paction], 1)
         coin = jax.random.bernoulli(k_coin, 0.5, (E, 2))
         after_switch = states.timestep >= runner.switch
@@ -338,20 +332,18 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         runner, partner_params, bonus_params = carry
         key, k_act, k_partner, k_coin, k_env, k_ep = jax.random.split(runner.key, 6)
         states = runner.env_state
-        obs_cache = {cfg.net.obs: observe(env, cfg.net.obs, states)}
+        observations = drive.Observations(env, states)
         context_state = reset_context(runner.context, runner.first)
-        obs = learner_obs(obs_cache[cfg.net.obs], runner.seat, context_state)
+        obs = learner_obs(observations[cfg.net.obs], runner.seat, context_state)
         hidden, logits, value = policy_step(runner.params, runner.hidden, obs, runner.first)
         learner_action = jax.random.categorical(k_act, logits)
         log_probs = jax.nn.log_softmax(logits)
-        action, trains, partner_state = slot_actions(runner, partner_params, obs_cache, learner_action, k_partner,
-                                                     k_coin)
+        action, trains, partner_state = slot_actions(runner, partner_params, observations, learner_action,
+                                                     k_partner, k_coin)
 
         joint = by_slot(action, runner.seat)  # slot order -> seat order (the swap is its own inverse)
         if context is not None:  # each slot watches the other's observation and action
-            if context.obs not in obs_cache:
-                obs_cache[context.obs] = observe(env, context.obs, states)
-            other_obs = by_slot(obs_cache[context.obs], runner.seat)[:, ::-1]
+            other_obs = by_slot(observations[context.obs], runner.seat)[:, ::-1]
             update = lambda state, o, a: context.update(context_params, state, o, a)
             context_state = per_slot(update)(context_state, other_obs, action[:, ::-1])
         next_states, _, info = jax.vmap(env.step_autoreset)(jax.random.split(k_env, E), states, joint)

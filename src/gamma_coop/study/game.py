@@ -26,9 +26,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from gamma_coop.overcooked import layouts as L
-from gamma_coop.overcooked.env import Overcooked, observe
+from gamma_coop.overcooked.env import Overcooked
 from gamma_coop.overcooked.state import NUM_ACTIONS, SOUP, STAY, State
-from gamma_coop.partners import Agent
+from gamma_coop.partners import Agent, drive
 
 
 class Engine:
@@ -90,49 +90,50 @@ def _view(state: State) -> jax.Array:
 
 
 class CompiledAgent:
-    """An agent's jitted act for one engine: (params_i, partner_state, state, seat, key) -> action. Shared by
-    every game of that agent on that layout; `warm_up` compiles it for both seats before the first game."""
+    """An agent's jitted steps for one engine, through the one driver (`partners.drive`) on a batch of one seat:
+    start (its params and partner state), act and hear. Shared by every game of that agent on that layout;
+    `warm_up` compiles them for both seats before the first game."""
 
     def __init__(self, agent: Agent, engine: Engine):
         self.agent, self.engine = agent, engine
         partner, env = agent.partner, engine.env
+        one = lambda state: jax.tree.map(lambda x: x[None], state)
 
-        def act(params_i, partner_state, state, seat, key):
+        def start(identity, key):
+            seat_params = drive.select(partner, agent.params, identity[None])
+            return seat_params, drive.start(partner, seat_params, key[None])
+
+        def act(seat_params, partner_state, state, seat, key):
             # the key is split in here: one dispatch a step, not two (agents think beside the game's tick)
             key, now = jax.random.split(key)
-            batch = jax.tree.map(lambda x: x[None], state)
-            obs = observe(env, partner.obs, batch)[0, seat]
-            return (*partner.act(params_i, partner_state, obs, now), key)
+            obs = drive.Observations(env, one(state))[partner.obs][:, seat]
+            action, partner_state = drive.act(partner, seat_params, partner_state, obs, now[None])
+            return action[0], partner_state, key
 
-        self._act = jax.jit(act)
-        self._init = jax.jit(partner.init)
-        self._select = jax.jit(partner.select)
+        def hear(seat_params, partner_state, state, seat, other_action):
+            joint = jnp.stack([other_action, other_action])[None]  # hear reads the other seat's column only
+            return drive.hear(partner, seat_params, partner_state, drive.Observations(env, one(state)), seat, joint)
+
+        self._start, self._act, self._hear = jax.jit(start), jax.jit(act), jax.jit(hear)
         self.hears = partner.hear is not None
-        if self.hears:
-            def hear(params_i, partner_state, state, seat, other_action):
-                batch = jax.tree.map(lambda x: x[None], state)
-                other_obs = observe(env, partner.hear_obs, batch)[0, 1 - seat]
-                return partner.hear(params_i, partner_state, other_obs, other_action)
-            self._hear = jax.jit(hear)
 
-    def hear(self, params_i, partner_state, state: State, seat: int, other_action: int):
+    def hear(self, seat_params, partner_state, state: State, seat: int, other_action: int):
         """The partner state after watching the other player take `other_action` in `state`."""
-        return self._hear(params_i, partner_state, state, np.int32(seat), np.int32(other_action))
+        return self._hear(seat_params, partner_state, state, np.int32(seat), np.int32(other_action))
 
     def start(self, identity: int, key: jax.Array):
-        """(params_i, initial partner state) of one identity."""
-        params_i = self._select(self.agent.params, jnp.asarray(identity))
-        return params_i, self._init(params_i, key)
+        """(params, initial partner state) of one identity."""
+        return self._start(jnp.asarray(identity, jnp.int32), key)
 
-    def act(self, params_i, partner_state, state: State, seat: int, key) -> tuple[int, object, jax.Array]:
+    def act(self, seat_params, partner_state, state: State, seat: int, key) -> tuple[int, object, jax.Array]:
         """(action, partner state, the key for the next step)."""
-        action, partner_state, key = self._act(params_i, partner_state, state, np.int32(seat), key)
+        action, partner_state, key = self._act(seat_params, partner_state, state, np.int32(seat), key)
         return int(action), partner_state, key
 
     def warm_up(self) -> None:
-        params_i, partner_state = self.start(0, jax.random.PRNGKey(0))
+        seat_params, partner_state = self.start(0, jax.random.PRNGKey(0))
         for seat in (0, 1):
-            self.act(params_i, partner_state, self.engine.env.initial_state(), seat, jax.random.PRNGKey(0))
+            self.act(seat_params, partner_state, self.engine.env.initial_state(), seat, jax.random.PRNGKey(0))
 
 
 class AgentSeat:
