@@ -93,3 +93,18 @@ def test_the_game_is_for_two_players():
 def test_unknown_layout_name():
     with pytest.raises(LayoutError, match="unknown layout 'nowhere'"):
         load_layout("nowhere")
+
+
+def test_a_networks_example_observation_is_its_observation_space():
+    """example_obs (what networks are initialised with) comes from observation_space: same shape and dtype on
+    every two-player layout."""
+    from gamma_coop.overcooked import example_obs
+    from gamma_coop.overcooked.state import LOSSLESS_CHANNEL_NAMES, LOSSLESS_CHANNELS
+    assert LOSSLESS_CHANNELS == len(set(LOSSLESS_CHANNEL_NAMES)) == 26
+    for name in layout_names():
+        if load_layout(name).num_players != 2:
+            continue
+        game = Overcooked(name)
+        for encoding in ("lossless", "featurized"):
+            obs, space = example_obs(name, encoding), game.observation_space(encoding)
+            assert (obs.shape, obs.dtype) == (space.shape, space.dtype), (name, encoding)

@@ -15,6 +15,9 @@ the pot states used for the dish-pickup shaping are taken once before both. (2) 
 
 from __future__ import annotations
 
+import functools
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,8 +26,24 @@ from gamma_coop.overcooked import layouts as L
 from gamma_coop.overcooked.oai_format import state_from_oai_dict, state_to_oai_dict
 from gamma_coop.overcooked.spaces import Box, Discrete
 from gamma_coop.overcooked.state import (DISH, EAST, ENCODINGS, EVENTS, FEATURIZED_SIZE, INTERACT, LOSSLESS_CHANNELS,
-                                         NORTH, NOTHING, NUM_ACTIONS, ONION, SOUP, SOUTH, STAY, TOMATO, URGENCY_STEPS,
-                                         WEST, State)
+                                         NORTH, NOTHING, NUM_ACTIONS, OBJECT_CHANNELS, ONION, SOUP, SOUTH, STAY,
+                                         TERRAIN_CHANNELS, TOMATO, URGENCY_STEPS, WEST, State)
+
+class Items(NamedTuple):
+    """What lies on the cells and in the hands: the part of the state the interacts change."""
+    obj: jax.Array
+    soup: jax.Array
+    tick: jax.Array
+    held: jax.Array
+    held_soup: jax.Array
+
+
+class Outcome(NamedTuple):
+    """One player's interact: its sparse and shaped reward and its events (EVENTS, int32 0 / 1)."""
+    sparse: jax.Array
+    shaped: jax.Array
+    events: dict
+
 
 class Overcooked:
     """The game on one layout. All methods are pure functions of their arguments; jit and vmap them freely.
@@ -80,8 +99,9 @@ class Overcooked:
         self._start_pairs = jnp.asarray([(a, b) for a in floor for b in floor if a != b], jnp.int32)  # [P, 2, 2]
 
         # Static parts of the observations.
-        static = np.stack([terrain == code for code in (L.POT, L.COUNTER, L.ONION_DISPENSER, L.TOMATO_DISPENSER,
-                                                        L.DISH_DISPENSER, L.SERVING)], -1)
+        codes = {"pot_loc": L.POT, "counter_loc": L.COUNTER, "onion_disp_loc": L.ONION_DISPENSER,
+                 "tomato_disp_loc": L.TOMATO_DISPENSER, "dish_disp_loc": L.DISH_DISPENSER, "serve_loc": L.SERVING}
+        static = np.stack([terrain == codes[name] for name in TERRAIN_CHANNELS], -1)
         self.obs_dtype = jnp.uint8 if layout.recipe_time.max() <= 255 else jnp.int32
         self._static_channels = jnp.asarray(static, self.obs_dtype)  # [N, 6]
         tables = L.planner_tables(layout)
@@ -218,90 +238,102 @@ class Overcooked:
         """Advance one step. Returns (state, sparse team reward, info); `key` is unused (the game is
         deterministic) and kept so the signature matches stochastic environments. `actions`: one integer in
         0..5 per player. Called eagerly, anything else is refused with a ValueError (`check_actions`); under
-        jit the values are not known while tracing, so there nothing is checked and nothing is slowed."""
+        jit the values are not known while tracing, so there nothing is checked and nothing is slowed.
+
+        The phases of overcooked_ai's `get_state_transition`: interacts (player 0 first, player 1 sees the
+        result), then movement (simultaneous), then the environment's effects (pots cook)."""
         del key
         self.check_layout(state)
         check_actions(actions)
         actions = jnp.asarray(actions, jnp.int32)
-        cells = jnp.arange(self.num_cells)
-        idle = state.tick < 0
-        in_pot = (state.obj == SOUP) & self._is_pot
-        # Pots that make a dish pickup useful: ready, cooking, or idle with 1..2 ingredients (before the step).
-        needing_dish = jnp.sum(in_pot & (~idle | (state.soup.sum(-1) < L.MAX_INGREDIENTS)))
-
-        obj, soup, tick = state.obj, state.soup, state.tick
-        held, held_soup = state.held, state.held_soup
-        sparse, shaped = [], []
-        events = {name: [] for name in EVENTS}
-        for i in range(2):  # player 0 first, player 1 sees the result
-            at = cells == self.cell(state.pos[i] + _direction_vector(state.dir[i]))
-            terrain = _pick(at, self._terrain)
-            interact = actions[i] == INTERACT
-            h, hs = held[i], held_soup[i]
-            o, c_tick = _pick(at, obj), _pick(at, tick)
-            c_soup = jnp.stack([_pick(at, soup[:, 0]), _pick(at, soup[:, 1])])
-            c_ready = (o == SOUP) & (c_tick >= 0) & (c_tick >= self.cook_time(c_soup))
-            empty_hand = h == NOTHING
-
-            on_counter = interact & (terrain == L.COUNTER)
-            drop = on_counter & ~empty_hand & (o == NOTHING)
-            pick = on_counter & empty_hand & (o != NOTHING)
-            dispensed = jnp.select([terrain == L.ONION_DISPENSER, terrain == L.TOMATO_DISPENSER,
-                                    terrain == L.DISH_DISPENSER], [ONION, TOMATO, DISH], NOTHING)
-            take = interact & empty_hand & (dispensed != NOTHING)
-            on_pot = interact & (terrain == L.POT)
-            start = on_pot & empty_hand & (o == SOUP) & (c_tick < 0) & (self.dynamics == "new")
-            serve_soup = on_pot & (h == DISH) & c_ready
-            pot_full = (o == SOUP) & ((c_tick >= 0) | (c_soup.sum() >= L.MAX_INGREDIENTS))
-            pour = on_pot & ((h == ONION) | (h == TOMATO)) & ~pot_full
-            deliver = interact & (terrain == L.SERVING) & (h == SOUP)
-            dish_useful = ~jnp.any((obj == DISH) & self._is_counter) & (jnp.sum(held == DISH) < needing_dish)
-
-            # The target cell after the interact.
-            emptied = pick | serve_soup
-            new_o = jnp.where(drop, h, jnp.where(emptied, NOTHING, jnp.where(pour, SOUP, o)))
-            new_soup = jnp.where(drop, hs, jnp.where(emptied, 0, c_soup + pour * jnp.stack([h == ONION, h == TOMATO])))
-            new_tick = jnp.where(drop & (h == SOUP), self.cook_time(hs),
-                                 jnp.where(drop | emptied, -1, jnp.where(start, 0, c_tick)))
-            obj = jnp.where(at, new_o, obj)
-            soup = jnp.where(at[:, None], new_soup, soup)
-            tick = jnp.where(at, new_tick, tick)
-            # The player's hand after the interact.
-            new_h = jnp.where(drop | pour | deliver, NOTHING,
-                              jnp.where(pick, o, jnp.where(take, dispensed, jnp.where(serve_soup, SOUP, h))))
-            new_hs = jnp.where(emptied, c_soup, jnp.where(new_h == SOUP, hs, 0))
-            me = jnp.arange(2) == i
-            held = jnp.where(me, new_h, held)
-            held_soup = jnp.where(me[:, None], new_hs, held_soup)
-
-            sparse.append(jnp.where(deliver, self._delivery_reward(state, hs), 0.0))
-            shaped.append(self._placement_reward * pour + self._soup_reward * serve_soup
-                          + self._dish_reward * (take & (dispensed == DISH) & dish_useful))
-            got = jnp.where(pick, o, jnp.where(take, dispensed, jnp.where(serve_soup, SOUP, NOTHING)))
-            for name, hit in (("onion_pickup", got == ONION), ("tomato_pickup", got == TOMATO),
-                              ("dish_pickup", got == DISH), ("soup_pickup", got == SOUP),
-                              ("dispenser_pickup", take), ("counter_pickup", pick),
-                              ("onion_drop", drop & (h == ONION)), ("tomato_drop", drop & (h == TOMATO)),
-                              ("dish_drop", drop & (h == DISH)), ("soup_drop", drop & (h == SOUP)),
-                              ("counter_drop", drop), ("potting_onion", pour & (h == ONION)),
-                              ("potting_tomato", pour & (h == TOMATO)), ("cooking_start", start),
-                              ("soup_delivery", deliver)):
-                events[name].append(hit.astype(jnp.int32))
-
+        items = Items(state.obj, state.soup, state.tick, state.held, state.held_soup)
+        needing_dish = self._pots_needing_a_dish(state)
+        sparse, shaped, events = [], [], []
+        for player in range(2):
+            items, outcome = self._interact(state, player, actions[player] == INTERACT, items, needing_dish)
+            sparse.append(outcome.sparse)
+            shaped.append(outcome.shaped)
+            events.append(outcome.events)
         pos, direction = self._move(state.pos, state.dir, actions)
-
-        # Environment effects.
-        if self.dynamics == "old":
-            tick = jnp.where((obj == SOUP) & (tick < 0) & (soup.sum(-1) == L.MAX_INGREDIENTS), 0, tick)
-        tick = tick + ((obj == SOUP) & (tick >= 0) & (tick < self.cook_time(soup)))
+        tick = self._cook(items.obj, items.soup, items.tick)
         timestep = state.timestep + 1
 
-        new_state = state.replace(pos=pos, dir=direction, held=held, held_soup=held_soup, obj=obj, soup=soup,
-                                  tick=tick, timestep=timestep)
+        new_state = state.replace(pos=pos, dir=direction, held=items.held, held_soup=items.held_soup, obj=items.obj,
+                                  soup=items.soup, tick=tick, timestep=timestep)
         info = {"shaped_reward": jnp.stack(shaped), "sparse_reward": jnp.stack(sparse),
                 "done": timestep >= self.horizon,
-                "events": {name: jnp.stack(v) for name, v in events.items()}}
+                "events": {name: jnp.stack([e[name] for e in events]) for name in EVENTS}}
         return new_state, sparse[0] + sparse[1], info
+
+    def _pots_needing_a_dish(self, state: State) -> jax.Array:
+        """Pots that make picking up a dish useful (its shaped reward): ready, cooking, or idle with 1..2
+        ingredients, before the step."""
+        in_pot = (state.obj == SOUP) & self._is_pot
+        return jnp.sum(in_pot & ((state.tick >= 0) | (state.soup.sum(-1) < L.MAX_INGREDIENTS)))
+
+    def _interact(self, state: State, player: int, interact: jax.Array, items: "Items", needing_dish: jax.Array):
+        """One player's interact with the cell it faces: (items after it, its rewards and events)."""
+        obj, soup, tick, held, held_soup = items
+        at = jnp.arange(self.num_cells) == self.cell(state.pos[player] + _direction_vector(state.dir[player]))
+        terrain = _pick(at, self._terrain)
+        h, hs = held[player], held_soup[player]
+        o, c_tick = _pick(at, obj), _pick(at, tick)
+        c_soup = jnp.stack([_pick(at, soup[:, 0]), _pick(at, soup[:, 1])])
+        c_ready = (o == SOUP) & (c_tick >= 0) & (c_tick >= self.cook_time(c_soup))
+        empty_hand = h == NOTHING
+
+        # What the interact does, by what the player faces and holds.
+        on_counter = interact & (terrain == L.COUNTER)
+        drop = on_counter & ~empty_hand & (o == NOTHING)
+        pick = on_counter & empty_hand & (o != NOTHING)
+        dispensed = jnp.select([terrain == L.ONION_DISPENSER, terrain == L.TOMATO_DISPENSER,
+                                terrain == L.DISH_DISPENSER], [ONION, TOMATO, DISH], NOTHING)
+        take = interact & empty_hand & (dispensed != NOTHING)
+        on_pot = interact & (terrain == L.POT)
+        start = on_pot & empty_hand & (o == SOUP) & (c_tick < 0) & (self.dynamics == "new")
+        serve_soup = on_pot & (h == DISH) & c_ready
+        pot_full = (o == SOUP) & ((c_tick >= 0) | (c_soup.sum() >= L.MAX_INGREDIENTS))
+        pour = on_pot & ((h == ONION) | (h == TOMATO)) & ~pot_full
+        deliver = interact & (terrain == L.SERVING) & (h == SOUP)
+        dish_useful = ~jnp.any((obj == DISH) & self._is_counter) & (jnp.sum(held == DISH) < needing_dish)
+
+        # The faced cell after the interact.
+        emptied = pick | serve_soup
+        new_o = jnp.where(drop, h, jnp.where(emptied, NOTHING, jnp.where(pour, SOUP, o)))
+        new_soup = jnp.where(drop, hs, jnp.where(emptied, 0, c_soup + pour * jnp.stack([h == ONION, h == TOMATO])))
+        new_tick = jnp.where(drop & (h == SOUP), self.cook_time(hs),
+                             jnp.where(drop | emptied, -1, jnp.where(start, 0, c_tick)))
+        obj = jnp.where(at, new_o, obj)
+        soup = jnp.where(at[:, None], new_soup, soup)
+        tick = jnp.where(at, new_tick, tick)
+        # The player's hand after the interact.
+        new_h = jnp.where(drop | pour | deliver, NOTHING,
+                          jnp.where(pick, o, jnp.where(take, dispensed, jnp.where(serve_soup, SOUP, h))))
+        new_hs = jnp.where(emptied, c_soup, jnp.where(new_h == SOUP, hs, 0))
+        me = jnp.arange(2) == player
+        held = jnp.where(me, new_h, held)
+        held_soup = jnp.where(me[:, None], new_hs, held_soup)
+
+        # Its rewards and events.
+        sparse = jnp.where(deliver, self._delivery_reward(state, hs), 0.0)
+        shaped = (self._placement_reward * pour + self._soup_reward * serve_soup
+                  + self._dish_reward * (take & (dispensed == DISH) & dish_useful))
+        got = jnp.where(pick, o, jnp.where(take, dispensed, jnp.where(serve_soup, SOUP, NOTHING)))
+        events = {"onion_pickup": got == ONION, "tomato_pickup": got == TOMATO, "dish_pickup": got == DISH,
+                  "soup_pickup": got == SOUP, "dispenser_pickup": take, "counter_pickup": pick,
+                  "onion_drop": drop & (h == ONION), "tomato_drop": drop & (h == TOMATO),
+                  "dish_drop": drop & (h == DISH), "soup_drop": drop & (h == SOUP), "counter_drop": drop,
+                  "potting_onion": pour & (h == ONION), "potting_tomato": pour & (h == TOMATO),
+                  "cooking_start": start, "soup_delivery": deliver}
+        return (Items(obj, soup, tick, held, held_soup),
+                Outcome(sparse, shaped, {name: hit.astype(jnp.int32) for name, hit in events.items()}))
+
+    def _cook(self, obj: jax.Array, soup: jax.Array, tick: jax.Array) -> jax.Array:
+        """The environment's effect: every cooking soup advances a tick (under the old dynamics a full pot
+        starts by itself)."""
+        if self.dynamics == "old":
+            tick = jnp.where((obj == SOUP) & (tick < 0) & (soup.sum(-1) == L.MAX_INGREDIENTS), 0, tick)
+        return tick + ((obj == SOUP) & (tick >= 0) & (tick < self.cook_time(soup)))
 
     def _delivery_reward(self, state: State, soup: jax.Array) -> jax.Array:
         recipe = jnp.arange(16) == soup[0] * 4 + soup[1]
@@ -372,21 +404,21 @@ class Overcooked:
         cook_left = self.cook_time(state.soup) - state.tick
         pot_idle = in_pot & idle
         shown = cooking_or_ready | done_soup
+        objects = {"onions_in_pot": onions * pot_idle, "tomatoes_in_pot": tomatoes * pot_idle,
+                   "onions_in_soup": onions * shown, "tomatoes_in_soup": tomatoes * shown,
+                   "soup_cook_time_remaining": cook_left * cooking_or_ready,
+                   "soup_done": (cooking_or_ready & (cook_left <= 0)) | done_soup,
+                   "dishes": (on_grid == DISH) | holding(DISH), "onions": (on_grid == ONION) | holding(ONION),
+                   "tomatoes": (on_grid == TOMATO) | holding(TOMATO),
+                   "urgency": jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,))}
         # One stack of [N] uint8 vectors: on XLA:CPU far cheaper than concatenating wider or int32 pieces.
-        layers = jnp.stack([x.astype(dtype) for x in (
-            onions * pot_idle, tomatoes * pot_idle, onions * shown, tomatoes * shown,
-            cook_left * cooking_or_ready,
-            (cooking_or_ready & (cook_left <= 0)) | done_soup,
-            (on_grid == DISH) | holding(DISH),
-            (on_grid == ONION) | holding(ONION),
-            (on_grid == TOMATO) | holding(TOMATO),
-            jnp.broadcast_to(self.horizon - state.timestep < URGENCY_STEPS, (n,)))], -1)
-        shared = jnp.concatenate([self._static_channels, layers], -1)  # [N, 16]
+        layers = jnp.stack([objects[name].astype(dtype) for name in OBJECT_CHANNELS], -1)
+        shared = jnp.concatenate([self._static_channels, layers], -1)  # [N, 16]: TERRAIN_, OBJECT_CHANNELS
         facing = player_at[:, :, None] & (jnp.arange(4) == state.dir[:, None, None])  # [2, N, 4]
         mine = jnp.concatenate([player_at[:, :, None], facing], -1).astype(dtype)  # [2, N, 5] for each viewer
         theirs = mine[::-1]
-        views = jnp.concatenate([mine[..., :1], theirs[..., :1], mine[..., 1:], theirs[..., 1:],
-                                 jnp.broadcast_to(shared, (2, n, 16))], -1)
+        views = jnp.concatenate([mine[..., :1], theirs[..., :1], mine[..., 1:], theirs[..., 1:],  # PLAYER_CHANNELS
+                                 jnp.broadcast_to(shared, (2, *shared.shape))], -1)
         return views.reshape(2, self.width, self.height, LOSSLESS_CHANNELS)
 
     def featurized_obs(self, state: State) -> jax.Array:
@@ -452,11 +484,15 @@ def check_actions(actions) -> None:
 
 
 def example_obs(layout: str, encoding: str) -> jax.Array:
-    """A zero observation of one player in `encoding` on `layout` (to initialise networks)."""
-    if encoding == "featurized":
-        return jnp.zeros(FEATURIZED_SIZE)
-    grid = L.load_layout(layout)
-    return jnp.zeros((grid.width, grid.height, LOSSLESS_CHANNELS), jnp.uint8)
+    """A zero observation of one player in `encoding` on `layout` (to initialise networks): its
+    `observation_space`'s shape and dtype."""
+    space = _game(layout).observation_space(encoding)
+    return jnp.zeros(space.shape, space.dtype)
+
+
+@functools.lru_cache(maxsize=32)
+def _game(layout: str) -> Overcooked:
+    return Overcooked(layout)
 
 
 def observe(env, encoding: str, states) -> jax.Array:

@@ -22,7 +22,15 @@ EVENTS = ("onion_pickup", "tomato_pickup", "dish_pickup", "soup_pickup",  # from
           "counter_drop", "potting_onion", "potting_tomato", "cooking_start", "soup_delivery")
 
 URGENCY_STEPS = 40
-LOSSLESS_CHANNELS = 26
+# The lossless grid's channels, in order: overcooked_ai's `lossless_state_encoding` layers, seen by one player
+# ("self": its player_{i} layers, which come first; "other": the other player's).
+PLAYER_CHANNELS = ("self_loc", "other_loc", *(f"self_orientation_{d}" for d in range(4)),
+                   *(f"other_orientation_{d}" for d in range(4)))      # orientation d: an index into N, S, E, W
+TERRAIN_CHANNELS = ("pot_loc", "counter_loc", "onion_disp_loc", "tomato_disp_loc", "dish_disp_loc", "serve_loc")
+OBJECT_CHANNELS = ("onions_in_pot", "tomatoes_in_pot", "onions_in_soup", "tomatoes_in_soup",
+                   "soup_cook_time_remaining", "soup_done", "dishes", "onions", "tomatoes", "urgency")
+LOSSLESS_CHANNEL_NAMES = PLAYER_CHANNELS + TERRAIN_CHANNELS + OBJECT_CHANNELS
+LOSSLESS_CHANNELS = len(LOSSLESS_CHANNEL_NAMES)  # 26
 FEATURIZED_SIZE = 96
 ENCODINGS = ("lossless", "featurized")  # the two observations: overcooked_ai's lossless grid and featurize_state
 
