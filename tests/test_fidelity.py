@@ -9,7 +9,8 @@ from rich.console import Console
 
 from gamma_coop.evaluation.cooperators import evaluate_cooperator
 from gamma_coop.partners.population import load_population
-from gamma_coop.pipeline import RunConfig, Stages, _submit, stage_seed
+from gamma_coop.experiment import RunConfig, Stages, stage_seed
+from gamma_coop.experiment.plan import submit
 from gamma_coop.presets import OFFICIAL_PPO, comedi_config, cooperator_config, selfplay_config
 from gamma_coop.zoo import zoo_path
 
@@ -33,7 +34,7 @@ def _stage_seeds(tmp_path, **overrides) -> dict[str, int]:
     """Every submitted stage's seed (the one its configuration records), by stage name."""
     cfg = RunConfig.for_preset("quick", layout="cramped_room", methods=ALL, **overrides)
     recorder = _Recorder()
-    _submit(cfg, Stages(tmp_path, False, Console(quiet=True), recorder))
+    submit(cfg, Stages(tmp_path, False, Console(quiet=True), recorder))
 
     def seed_of(config):
         if "seed" in config:
@@ -82,7 +83,7 @@ def test_the_shaping_horizon_is_a_share_of_the_budget(preset):
 def test_the_pipeline_scales_the_cooperators_shaping_with_its_steps(tmp_path):
     cfg = RunConfig.for_preset("quick", layout="cramped_room", methods=("FCP",), cooperator_steps=200_000)
     recorder = _Recorder()
-    _submit(cfg, Stages(tmp_path, False, Console(quiet=True), recorder))
+    submit(cfg, Stages(tmp_path, False, Console(quiet=True), recorder))
     (coop,) = [t for t in recorder.tasks if "cooperator-fcp" in t.label]
     ppo = coop.config["job"]["ppo"]
     assert (ppo["total_steps"], ppo["shaping_horizon"]) == (200_000, 100_000)
@@ -107,7 +108,7 @@ def test_the_cpu_preset_is_quick_with_the_papers_population_and_a_recurrent_coop
     assert selfplay_config("cpu") == selfplay_config("quick") and vae_config("cpu") == vae_config("quick")
     cfg = RunConfig.for_preset("cpu", layout="cramped_room", methods=("FCP", "FCP+GAMMA"))
     recorder = _Recorder()
-    _submit(cfg, Stages(tmp_path, False, Console(quiet=True), recorder))
+    submit(cfg, Stages(tmp_path, False, Console(quiet=True), recorder))
     (coop,) = [t for t in recorder.tasks if "cooperator-fcp-gamma" in t.label]
     assert coop.config["job"]["ppo"]["net"]["gru"] == 64
     (population,) = [t for t in recorder.tasks if "population-fcp" in t.label]

@@ -11,8 +11,7 @@ from typer.testing import CliRunner
 
 from gamma_coop import tblog
 from gamma_coop.cli import app
-from gamma_coop.evaluation.report import write_report
-from gamma_coop.pipeline import METHODS, PipelineError, RunConfig, run_pipeline
+from gamma_coop.experiment import METHODS, PipelineError, RunConfig, run_experiment
 
 TINY = dict(layout="cramped_room", methods=("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA-HA-DFT", "FCP+GAMMA-Z"), seeds=2,
             fcp_seeds=2, heldout=1, population_steps=1, dataset_episodes=8, vae_epochs=1, vae_width=16,
@@ -23,7 +22,7 @@ TINY = dict(layout="cramped_room", methods=("FCP", "FCP+GAMMA", "PPO-BC", "GAMMA
 @pytest.mark.slow
 def test_tiny_pipeline_end_to_end(tmp_path):
     cfg = RunConfig.for_preset("quick", **TINY)
-    results = run_pipeline(cfg, tmp_path)
+    results, report = run_experiment(cfg, tmp_path)
     assert list(results["methods"]) == list(TINY["methods"])
     assert set(results["partners"]) == {"heldout", "bc_test"}
     for name, m in results["methods"].items():
@@ -31,7 +30,7 @@ def test_tiny_pipeline_end_to_end(tmp_path):
             assert len(m["final"][partner]) == 2, name  # one value per seed
             assert len(m["curve"][partner]) == len(m["curve"]["env_steps"]) == 2
     assert results["methods"]["FCP+GAMMA"]["base"] == "FCP" and results["methods"]["GAMMA-HA-DFT"]["base"] is None
-    report = write_report(results, tmp_path / "report")
+    assert json.loads((tmp_path / "results.json").read_text())["methods"].keys() == results["methods"].keys()
     html = report.read_text()
     assert "FCP+GAMMA &gt; FCP" in html and "data:image/gif;base64" in html and "data:image/png;base64" in html
     assert "GAMMA-HA-DFT &gt; PPO-BC" in html  # tested against the held-out agents only
@@ -43,18 +42,18 @@ def test_tiny_pipeline_end_to_end(tmp_path):
         from test_tblog import check_tiny_run_scalars
         check_tiny_run_scalars(tmp_path, TINY["vae_epochs"])
 
-    again = run_pipeline(cfg, tmp_path)  # everything is kept
+    again, _ = run_experiment(cfg, tmp_path)  # everything is kept
     assert set(again["cached_stages"]) == set(again["stages"])
     assert again["methods"]["FCP"]["final"] == results["methods"]["FCP"]["final"]
 
     with pytest.raises(PipelineError, match="another configuration"):
-        run_pipeline(RunConfig.for_preset("quick", **{**TINY, "eval_episodes": 4}), tmp_path)
+        run_experiment(RunConfig.for_preset("quick", **{**TINY, "eval_episodes": 4}), tmp_path)
 
     params = dict(np.load(tmp_path / "cooperators" / "fcp-gamma" / "params.npz"))
     (tmp_path / "stages" / "cooperator-fcp-gamma.json").unlink()  # as if killed before the stage finished
     with pytest.raises(PipelineError, match="--resume"):
-        run_pipeline(cfg, tmp_path)
-    resumed = run_pipeline(cfg, tmp_path, resume=True)
+        run_experiment(cfg, tmp_path)
+    resumed, _ = run_experiment(cfg, tmp_path, resume=True)
     assert "cooperator-fcp-gamma" not in resumed["cached_stages"]
     assert json.loads((tmp_path / "stages" / "cooperator-fcp-gamma.json").read_text())["config"]["job"]["seeds"] == 2
     # it continued from its last checkpoint (all calls done): the same Cooperator, not a new one
@@ -63,7 +62,7 @@ def test_tiny_pipeline_end_to_end(tmp_path):
 
     moved = shutil.copytree(tmp_path, tmp_path.parent / f"{tmp_path.name}-moved")
     with pytest.raises(PipelineError, match=f"cooperator-fcp: .* was made at {tmp_path}/cooperators/fcp"):
-        run_pipeline(cfg, moved)  # its stages name what they read by path: refused, not mixed
+        run_experiment(cfg, moved)  # its stages name what they read by path: refused, not mixed
 
 
 def test_run_refuses_unknown_methods(tmp_path):

@@ -22,7 +22,7 @@ from rich.console import Console
 from gamma_coop.artifacts import atomic_write_bytes
 from gamma_coop.overcooked.layouts import PAPER_LAYOUTS
 from gamma_coop.execution import LocalExecutor, RayExecutor, RayResources, StageFailed
-from gamma_coop.pipeline import PipelineError, RunConfig, run_experiments
+from gamma_coop.experiment import PipelineError, RunConfig, run_experiments
 
 # The methods of the paper's Figure 3 that run on a 2-core CPU at the quick preset (PPO-BC+GAMMA, GAMMA-HA-FFT
 # and the z-conditioned Cooperator can be added with --methods).

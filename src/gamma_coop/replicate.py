@@ -1,7 +1,7 @@
 """`gamma replicate`: the whole experiment on one layout once per base seed, analysed with the base seed as the unit.
 
 A base seed is one upstream draw: its populations, datasets, VAEs and Cooperators all draw from it (every stage its
-own stream, `pipeline.stage_seed`); the human data and its BC models (`proxy_seed`) are the same for every base
+own stream, `experiment.stage_seed`); the human data and its BC models (`proxy_seed`) are the same for every base
 seed. Base seed b is the `gamma run --seed b` folder OUT/base{b} (the same records and fingerprints, so either
 command can finish or inspect it). A difference between two methods is evidence only when it holds across upstream
 draws, so the analysis (`gamma_coop.evaluation.replication`) takes per base seed the paired difference of the two
@@ -22,7 +22,7 @@ from rich.console import Console
 
 from gamma_coop.artifacts import atomic_write_bytes
 from gamma_coop.execution import LocalExecutor, StageFailed
-from gamma_coop.pipeline import METHODS, PipelineError, RunConfig, run_experiments
+from gamma_coop.experiment import METHODS, PipelineError, RunConfig, run_experiments
 
 STAGE1_METHODS = ("FCP", "FCP+GAMMA", "GAMMA-HA-DFT")
 

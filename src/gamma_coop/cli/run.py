@@ -48,7 +48,7 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
     evaluation vs the human proxy and held-out agents -> OUT/report/report.html. Finished stages are kept."""
     from gamma_coop.artifacts import CheckpointError
     from gamma_coop.evaluation.report import results_markdown
-    from gamma_coop.pipeline import DEFAULT_METHODS, METHODS, PipelineError, RunConfig, run_experiment
+    from gamma_coop.experiment import DEFAULT_METHODS, METHODS, PipelineError, RunConfig, run_experiment
     check_preset(preset)
     game(layout)
     chosen = parse_methods(methods, {"default": DEFAULT_METHODS, "all": tuple(METHODS)})
@@ -89,7 +89,7 @@ def grid_cmd(layouts: str = typer.Option("all", help="'all' (the paper's six) or
     gamma grid --preset paper --backend ray --address auto --out /shared/grid --resume"""
     from gamma_coop.artifacts import CheckpointError
     from gamma_coop.grid import GRID_METHODS, GridConfig, make_executor, parse_layouts, run_grid
-    from gamma_coop.pipeline import METHODS, PipelineError
+    from gamma_coop.experiment import METHODS, PipelineError
     check_preset(preset)
     if backend not in ("local", "ray"):
         fail(f"--backend must be local or ray, not {backend!r}")
@@ -131,7 +131,7 @@ def replicate_cmd(layout: str = LAYOUT, preset: str = PRESET,
     after each base seed."""
     from gamma_coop.artifacts import CheckpointError
     from gamma_coop.grid import make_executor
-    from gamma_coop.pipeline import PipelineError
+    from gamma_coop.experiment import PipelineError
     from gamma_coop.replicate import STAGE1_METHODS, ReplicationConfig, parse_base_seeds, parse_hypotheses, \
         run_replication
     check_preset(preset)
