@@ -23,6 +23,16 @@ from study_support import ADMIN, LIKERT, database_rows, make_runtime, play_over_
 from study_support import human_pair_data, join as _join  # noqa: E402
 
 
+def _routes(routes):
+    """Every route of the app, those of its included routers too (FastAPI >= 0.16x keeps them inside)."""
+    for route in routes:
+        inner = getattr(route, "original_router", None)
+        if inner is not None:
+            yield from _routes(inner.routes)
+        elif hasattr(route, "methods"):
+            yield route
+
+
 @pytest.fixture
 def client(tmp_path):
     runtime = make_runtime(study_data(tmp_path / "study.db"), tmp_path)
@@ -108,6 +118,11 @@ def test_tokens_csrf_and_admin(client):
     summary = client.get("/api/admin/summary", headers={"Authorization": f"Bearer {ADMIN}"}).json()
     assert summary["participants"] == 2
     assert client.get("/api/admin/export").status_code == 401
+    admin_routes = [(route.path, method) for route in _routes(client.app.routes)
+                    if route.path.startswith("/api/admin") for method in route.methods]
+    assert len(admin_routes) == 3  # summary, invite, export: each behind the router's admin dependency
+    for path, method in admin_routes:
+        assert client.request(method, path).status_code == 401, path
     assert client.get("/api/admin/export", headers={"Authorization": f"Bearer {ADMIN}"}).status_code == 404  # none yet
     invite = client.post("/api/admin/invite", headers={"Authorization": f"Bearer {ADMIN}"}).json()["url"]
     assert client.get(invite.split("testserver")[1]).status_code == 200

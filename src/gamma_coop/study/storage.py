@@ -171,6 +171,20 @@ class Database:
             return s.execute(update(GameRecord).where(GameRecord.status == RUNNING)
                              .values(status=INCOMPLETE, ended_at=_now(), score=recorded)).rowcount
 
+    def summary(self) -> dict:
+        """The admin page's counts: participants (and how many finished), games by status, and per agent and
+        layout the complete games' count and mean score."""
+        with self.session() as s:
+            participants = s.scalar(select(func.count()).select_from(Participant))
+            finished = s.scalar(select(func.count()).select_from(Participant)
+                                .where(Participant.finished_at.is_not(None)))
+            by_status = dict(s.execute(select(GameRecord.status, func.count()).group_by(GameRecord.status)).all())
+            by_agent = [list(r) for r in s.execute(
+                select(GameRecord.agent, GameRecord.layout, func.count(), func.avg(GameRecord.score))
+                .where(GameRecord.status == COMPLETE, GameRecord.kind == "game")
+                .group_by(GameRecord.agent, GameRecord.layout))]
+        return {"participants": participants, "finished": finished, "games": by_status, "by_agent": by_agent}
+
     def close(self) -> None:
         self.engine.dispose()
 
