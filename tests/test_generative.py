@@ -18,8 +18,8 @@ from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.nets.vae import Decoder, Encoder, VAEConfig, init_vae
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import policy_partner, random_partner
-from gamma_coop.partners.bc import BCConfig, bc_samples, split_sequences, train_bc
 from gamma_coop.partners import Agent
+from gamma_coop.partners.bc import BCConfig, bc_samples, split_sequences, train_bc
 from gamma_coop.partners.rollout import play
 from gamma_coop.populations.dataset import collect, pair_schedule
 

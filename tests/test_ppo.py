@@ -9,13 +9,12 @@ import pytest
 
 from gamma_coop.nets import NetConfig, PolicyNet
 from gamma_coop.overcooked import INTERACT, STAY, Overcooked
-from gamma_coop.partners import constant_partner, mix_partners, policy_partner, random_partner
-from gamma_coop.partners import Agent
+from gamma_coop.partners import Agent, constant_partner, mix_partners, policy_partner, random_partner
 from gamma_coop.partners.rollout import evaluate_pair, play
 from gamma_coop.populations.selfplay import population_entropy_bonus, prioritised_probs
 from gamma_coop.rl.loop import init_runs
-from gamma_coop.rl.ppo import (SELF_PLAY, EnvKind, PPOConfig, Scenario, explained_variance, gae, make_trainer,
-                               shaping_weight)
+from gamma_coop.rl.losses import explained_variance, gae
+from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, PPOConfig, Scenario, make_trainer, shaping_weight
 
 TINY = PPOConfig(num_envs=4, num_steps=16, horizon=16, total_steps=64 * 2, epochs=1, minibatches=2,
                  updates_per_call=2, net=NetConfig(obs="featurized", hidden=(16,)))

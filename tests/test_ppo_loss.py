@@ -8,7 +8,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from gamma_coop.rl.ppo import PPOConfig, _normalise_per_kind, _update_value_stats, ppo_loss
+from gamma_coop.rl.losses import normalise_per_kind, ppo_loss, update_value_stats
+from gamma_coop.rl.ppo import PPOConfig
 
 CFG = PPOConfig(num_envs=2, num_steps=4, minibatches=1, clip_eps=0.2, vf_coef=0.5, ent_coef=0.01)
 rng = np.random.default_rng(0)
@@ -67,7 +68,7 @@ def test_the_objective_matches_numpy(value_loss, value_norm):
     mask = np.array([[1, 1, 1, 1, 1, 1, 1, 0]])
     weight = mask * np.array([[1.0, 0.25, 1.0, 0.25, 1.0, 0.25, 1.0, 1.0]])  # per env kind: 0.25 for cross-play
     batch = _batch(mask, weight)
-    stats = np.asarray(_update_value_stats(np.zeros(3), batch["target"] * 0.5 + 3.0, mask))
+    stats = np.asarray(update_value_stats(np.zeros(3), batch["target"] * 0.5 + 3.0, mask))
     loss, metrics = ppo_loss(cfg, LOGITS, VALUES, batch, stats)
     expected = _expected(cfg, batch, stats)
     assert float(loss) == pytest.approx(expected["loss"], rel=1e-5)
@@ -80,7 +81,7 @@ def test_the_objective_matches_numpy(value_loss, value_norm):
     loss, _ = ppo_loss(cfg, LOGITS, VALUES, batch, stats)
     assert float(loss) == pytest.approx(_expected(cfg, batch, stats)["loss"], rel=1e-5)
     # targets of small variance: normalised by the floor of 1e-2 on the variance, not by a larger one
-    small = np.asarray(_update_value_stats(np.zeros(3), batch["target"] * 0.01, mask))
+    small = np.asarray(update_value_stats(np.zeros(3), batch["target"] * 0.01, mask))
     loss, _ = ppo_loss(cfg, LOGITS, VALUES, batch, small)
     assert float(loss) == pytest.approx(_expected(cfg, batch, small)["loss"], rel=1e-5)
 
@@ -88,10 +89,10 @@ def test_the_objective_matches_numpy(value_loss, value_norm):
 def test_value_statistics_are_moving_moments_of_the_trained_targets():
     targets = np.array([[1.0, 2.0, 3.0, 100.0]], np.float32)
     mask = np.array([[1, 1, 1, 0]], np.float32)
-    np.testing.assert_allclose(_update_value_stats(np.zeros(3), targets, mask), 0.001 * np.array([2.0, 14 / 3, 1.0]),
+    np.testing.assert_allclose(update_value_stats(np.zeros(3), targets, mask), 0.001 * np.array([2.0, 14 / 3, 1.0]),
                                rtol=1e-5)
     one = np.array([[0, 1, 0, 0]], np.float32)  # one trained sample: its moments
-    np.testing.assert_allclose(_update_value_stats(np.array([1.0, 2.0, 1.0]), targets, one),
+    np.testing.assert_allclose(update_value_stats(np.array([1.0, 2.0, 1.0]), targets, one),
                                0.999 * np.array([1.0, 2.0, 1.0]) + 0.001 * np.array([2.0, 4.0, 1.0]), rtol=1e-5)
 
 
@@ -123,7 +124,7 @@ def test_advantages_are_normalised_within_each_env_kind():
     mask[:, 4:] = 0
     mask[2, 5, 1] = 1  # the third kind has one trained sample: it normalises to 0
     kinds = np.array([0, 0, 1, 1, 2, 2])  # three kinds, as CoMeDi's (two would hide a kind pooled with the others)
-    out = np.asarray(_normalise_per_kind(adv.astype(np.float32), mask, kinds, 3))
+    out = np.asarray(normalise_per_kind(adv.astype(np.float32), mask, kinds, 3))
     assert out[2, 5, 1] == 0
     for k in (0, 1, 2):
         m = (mask > 0) & (kinds == k)[None, :, None]

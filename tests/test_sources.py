@@ -91,11 +91,11 @@ def test_every_route_gives_one_agent_form(population_dir):
     from gamma_coop.partners import Agent
     from gamma_coop.partners.population import load_population
     from gamma_coop.sources import load
-    from gamma_coop.study.agents import load_agent
+    from gamma_coop.study.agents import check_source, load_agent
     pop = load_population(population_dir)
     routes = {"Population.agent": pop.agent("train"), "sources.load": load(f"population:{population_dir}:train"),
-              "study": load_agent(f"population:{population_dir.name}:train", population_dir.parent,
-                                  [population_dir.parent])}
+              "study": load_agent(check_source(f"population:{population_dir.name}:train", population_dir.parent,
+                                               [population_dir.parent]), f"population:{population_dir.name}:train")}
     for route, agent in routes.items():
         assert type(agent) is Agent, route
         assert agent.identities == tuple(m.id for m in pop.members if not m.heldout), route
@@ -104,23 +104,45 @@ def test_every_route_gives_one_agent_form(population_dir):
     assert routes["study"].source == f"population:{population_dir.name}:train"  # as the config names it
 
 
-def test_gamma_evals_agents_are_parsed_and_loaded_once(monkeypatch):
-    """`gamma eval --a zoo:...` reads the zoo index once and the population once, and builds its Agent once."""
-    from gamma_coop import sources, zoo
-    from gamma_coop.cli.common import agent
-    calls = {"index": 0, "population": 0, "agent": 0}
+def _count_parses_and_loads(monkeypatch) -> dict:
+    """Counts of PartnerSource.parse and PartnerSource.load calls, and of population artifacts read."""
+    from gamma_coop import sources
+    calls = {"parse": 0, "load": 0, "population": 0}
+    parse, load, read = sources.PartnerSource.parse.__func__, sources.PartnerSource.load, sources.load_population
 
     def counted(name, fn):
         def wrapper(*args, **kwargs):
             calls[name] += 1
             return fn(*args, **kwargs)
         return wrapper
-    monkeypatch.setattr(zoo, "zoo_index", counted("index", zoo.zoo_index))
-    monkeypatch.setattr(sources, "load_population", counted("population", sources.load_population))
-    monkeypatch.setattr(sources, "population_agent", counted("agent", sources.population_agent))
-    loaded, index = agent("zoo:cramped_room/FCP+GAMMA")
-    assert calls == {"index": 1, "population": 1, "agent": 1}
-    assert loaded.layout == "cramped_room" and loaded.identities[index] == loaded.population.members[index].id
+    monkeypatch.setattr(sources.PartnerSource, "parse", classmethod(counted("parse", parse)))
+    monkeypatch.setattr(sources.PartnerSource, "load", counted("load", load))
+    monkeypatch.setattr(sources, "load_population", counted("population", read))
+    return calls
+
+
+def test_gamma_eval_parses_and_loads_each_agent_once(monkeypatch):
+    from typer.testing import CliRunner
+
+    from gamma_coop.cli.app import app
+    calls = _count_parses_and_loads(monkeypatch)
+    r = CliRunner().invoke(app, ["eval", "--a", "zoo:cramped_room/FCP+GAMMA", "--b", "zoo:cramped_room/bc_test",
+                                 "--episodes", "2"])
+    assert r.exit_code == 0, r.output
+    assert calls == {"parse": 2, "load": 2, "population": 2}
+
+
+def test_a_studys_agents_are_parsed_and_loaded_once(monkeypatch, population_dir):
+    from gamma_coop.study.config import parse_config
+    from gamma_coop.study.pool import AgentPool
+    calls = _count_parses_and_loads(monkeypatch)
+    config = parse_config({"study": {"agent_roots": ["."]}, "rounds": {"layouts": ["cramped_room"]},
+                           "agents": [{"name": "fcp", "source": f"population:{population_dir.name}"},
+                                      {"name": "random", "source": "scripted:random"}]}, population_dir.parent)
+    pool = AgentPool(config)
+    pool.prepare()
+    assert set(pool.agents) == {"fcp", "random"}
+    assert calls == {"parse": 2, "load": 2, "population": 1}
 
 
 def test_the_layout_of_a_source_is_read_off_its_manifest_without_loading_it(population_dir, monkeypatch):

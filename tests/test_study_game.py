@@ -12,7 +12,7 @@ import pytest
 
 from gamma_coop.overcooked.layouts import POT
 from gamma_coop.overcooked.state import EAST, INTERACT, NORTH, SOUP, STAY, WEST
-from gamma_coop.study.agents import AgentSourceError, load_agent
+from gamma_coop.study.agents import AgentSourceError, check_source, load_agent
 from gamma_coop.study.bench import untrained_population
 from gamma_coop.study.game import AgentSeat, CompiledAgent, Game, engine_for
 from study_support import SMALL_NET
@@ -163,7 +163,8 @@ def test_games_started_together_tick_at_their_own_phases(engine):
 def test_population_agent_plays_either_seat(tmp_path, engine):
     path = untrained_population(tmp_path / "runs", "cramped_room", SMALL_NET)
     roots = [(tmp_path / "runs").resolve()]
-    agent = load_agent(f"population:runs/{path.name}:init", tmp_path, roots)
+    load = lambda spec: load_agent(check_source(spec, tmp_path, roots), spec)  # as the study's pool does
+    agent = load(f"population:runs/{path.name}:init")
     assert agent.identities == ("init",) and agent.layout == "cramped_room"
     compiled = CompiledAgent(agent, engine)
     compiled.warm_up()
@@ -174,9 +175,9 @@ def test_population_agent_plays_either_seat(tmp_path, engine):
             seat._pending.result(30)
             assert 0 <= seat.take_action() < 6
     with pytest.raises(AgentSourceError, match="no member 'nope'"):
-        load_agent(f"population:runs/{path.name}:nope", tmp_path, roots)
+        load(f"population:runs/{path.name}:nope")
     with pytest.raises(AgentSourceError, match="not a population"):
-        load_agent("population:runs", tmp_path, roots)
+        load("population:runs")
 
 
 def test_an_agent_that_watches_its_partner_hears_every_human_action(engine):

@@ -122,8 +122,8 @@ def test_example_config_is_valid():
     config = load_config(Path(__file__).parent.parent / "examples" / "study.toml")
     assert {a.name for a in config.agents} >= set(config.round_agents)
     assert len(list(itertools.chain(config.round_agents))) >= 2
-    from gamma_coop.study.agents import load_agent
+    from gamma_coop.study.agents import check_source, load_agent
     for agent in config.agents:  # trained agents from the zoo, usable on a fresh install
         if agent.source != "human":
-            loaded = load_agent(agent.source, config.base_dir, config.agent_root_paths)
+            loaded = load_agent(config.parsed_source(agent.name), agent.source)
             assert loaded.layout in (None, *config.layouts), (agent.source, loaded.layout)

@@ -109,14 +109,18 @@ def population(spec: str):
 
 
 def agent(spec: str):
-    """(Agent of all its members, the member index it plays) of a source as `population` takes; parsed once,
-    loaded once."""
-    from gamma_coop.sources import SourceError, population_agent
-    pop, index = population(spec)
+    """(Agent, the identity it plays) of a population or zoo source, through `sources.load` once: 'DIR' (bare or
+    population:...) and zoo:LAYOUT/METHOD play their best final training member, 'DIR:MEMBER' that member,
+    'DIR:heldout' its first held-out one."""
+    from gamma_coop.sources import SourceError, load
     try:
-        return population_agent(pop, "all"), index
-    except (SourceError, ValueError) as err:  # a z-conditioned Cooperator whose VAE cannot be read
-        fail(f"{spec}: {err}")
+        loaded = load(spec, default="all", bare="population")
+        if loaded.population is None:
+            raise SourceError(spec, "not a population directory (or zoo:LAYOUT/METHOD)")
+    except SourceError as err:
+        fail(str(err))
+    best = loaded.population.members[loaded.population.best_member()].id
+    return loaded, (loaded.identities.index(best) if best in loaded.identities else 0)  # else: the one named
 
 
 def trajectories(spec: str, layout: Optional[str] = None, split: Optional[str] = None):

@@ -18,8 +18,8 @@ from rich.console import Console
 
 from gamma_coop.artifacts import load_checkpoint
 from gamma_coop.overcooked import Overcooked
-from gamma_coop.partners.population import load_population
 from gamma_coop.partners import Agent
+from gamma_coop.partners.population import load_population
 from gamma_coop.partners.rollout import play
 from gamma_coop.progress import track
 from gamma_coop.sources import population_agent

@@ -48,8 +48,8 @@ from gamma_coop.generative.vae import VAE, sampled_log_likelihoods
 from gamma_coop.nets.policy import NetConfig, PolicyNet
 from gamma_coop.nets.vae import VAEConfig, encode
 from gamma_coop.overcooked import EVENTS, Overcooked
-from gamma_coop.partners.population import Member
 from gamma_coop.partners import Agent
+from gamma_coop.partners.population import Member
 from gamma_coop.populations.dataset import pair_schedule, played_trajectories
 
 K_NEIGHBOURS = 5

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from gamma_coop.evaluation import plots
-from gamma_coop.evaluation.report import Cell, Figure, Heading, Paragraph, Table, _html, _markdown, _num
+from gamma_coop.evaluation.blocks import Cell, Figure, Heading, Paragraph, Table, num, render_html, render_markdown
 from gamma_coop.evaluation.stats import ALPHA, final_values, holm, judged_with
 
 Z95 = 1.959963984540054  # the normal 97.5% quantile: the ±1.96 SE bars of the figure
@@ -264,8 +264,8 @@ def write_replication_report(analysis: dict, out: Path) -> Path:
             blocks += [_summary_table(rows), _arms_table(rows), _per_base_seed_table(rows)]
         else:
             blocks.append(Paragraph("No hypotheses judged with this partner.", note=True))
-    (out / "report.md").write_text(_markdown(blocks, out), encoding="utf-8")
-    (out / "report.html").write_text(_html(title, blocks), encoding="utf-8")
+    (out / "report.md").write_text(render_markdown(blocks, out), encoding="utf-8")
+    (out / "report.html").write_text(render_html(title, blocks), encoding="utf-8")
     return out / "report.md"
 
 
@@ -278,24 +278,24 @@ def _summary_table(rows: list[dict]) -> Table:
     for r in rows:
         verdict = "n/a" if np.isnan(r["p_holm"]) else "yes" if r["significant"] else "no"
         ci = "n/a" if np.isnan(r["ci_low"]) else f"[{r['ci_low']:+.1f}, {r['ci_high']:+.1f}]"
-        cells.append([Cell(_hypothesis(r)), Cell(str(r["n_base_seeds"])), Cell(_num(r["mean_d"], "+.1f")), Cell(ci),
-                      Cell(_num(r["p_t"], ".3g")), Cell(_num(r["p_holm"], ".3g")), Cell(_num(r["p_wilcoxon"], ".3g")),
-                      Cell(_num(r["var_between"], ".1f")), Cell(_num(r["var_within"], ".1f")),
-                      Cell(_num(r["tau2"], ".1f")), Cell(_num(r["mde_80"], ".1f")), Cell(verdict, r["significant"])])
+        cells.append([Cell(_hypothesis(r)), Cell(str(r["n_base_seeds"])), Cell(num(r["mean_d"], "+.1f")), Cell(ci),
+                      Cell(num(r["p_t"], ".3g")), Cell(num(r["p_holm"], ".3g")), Cell(num(r["p_wilcoxon"], ".3g")),
+                      Cell(num(r["var_between"], ".1f")), Cell(num(r["var_within"], ".1f")),
+                      Cell(num(r["tau2"], ".1f")), Cell(num(r["mde_80"], ".1f")), Cell(verdict, r["significant"])])
     return Table(["hypothesis", "base seeds", "mean d", "95% CI", "p (paired t)", "p (Holm)", "p (Wilcoxon)",
                   "var_between", "var_within", "tau²", "MDE (power 0.8)", "significant"], cells)
 
 
 def _arms_table(rows: list[dict]) -> Table:
-    cells = [[Cell(_hypothesis(r)), Cell(arm), Cell(a["method"]), Cell(_num(a["var_between_means"], ".1f")),
-              Cell(_num(a["var_within_pooled"], ".1f"))] for r in rows for arm, a in r["arms"].items()]
+    cells = [[Cell(_hypothesis(r)), Cell(arm), Cell(a["method"]), Cell(num(a["var_between_means"], ".1f")),
+              Cell(num(a["var_within_pooled"], ".1f"))] for r in rows for arm, a in r["arms"].items()]
     return Table(["hypothesis", "arm", "method", "variance of per-base-seed means",
                   "pooled within-base-seed variance"], cells)
 
 
 def _per_base_seed_table(rows: list[dict]) -> Table:
-    cells = [[Cell(_hypothesis(r)), Cell(str(b["base_seed"])), Cell(_num(b["mean_treatment"], ".1f")),
-              Cell(_num(b["mean_control"], ".1f")), Cell(_num(b["d"], "+.1f")), Cell(_num(b["se_within"], ".1f")),
+    cells = [[Cell(_hypothesis(r)), Cell(str(b["base_seed"])), Cell(num(b["mean_treatment"], ".1f")),
+              Cell(num(b["mean_control"], ".1f")), Cell(num(b["d"], "+.1f")), Cell(num(b["se_within"], ".1f")),
               Cell(str(b["n_treatment"])), Cell(str(b["n_control"]))] for r in rows for b in r["per_base_seed"]]
     return Table(["hypothesis", "base seed", "treatment mean", "control mean", "d", "SE within", "n treatment",
                   "n control"], cells)

@@ -8,59 +8,19 @@ format, so the two never drift apart.
 
 from __future__ import annotations
 
-import base64
-import dataclasses
-import html
 import math
-import mimetypes
 import os
 from pathlib import Path
 
 import numpy as np
 
 from gamma_coop.evaluation import plots
+from gamma_coop.evaluation.blocks import (Block, Cell, Figure, Heading, Paragraph, Table, mean_se_text, num,
+                                          render_html, render_markdown)
 from gamma_coop.evaluation.coverage import TABLE_HEADERS, claim_text, table_rows
 from gamma_coop.evaluation.stats import (ALPHA, across_layouts, comparisons, final_values, judged_with,
                                          normalised_summary, results_table)
 
-CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
-table{border-collapse:collapse;margin:0.5em 0 1.5em}th,td{border:1px solid #ccc;padding:3px 8px;text-align:right}
-th{background:#f2f2f2}td:first-child,th:first-child{text-align:left}img{max-width:100%}
-figure{margin:1em 0}figcaption{font-size:0.9em;color:#555}.note{color:#a33}"""
-
-
-@dataclasses.dataclass(frozen=True)
-class Heading:
-    level: int
-    text: str
-
-
-@dataclasses.dataclass(frozen=True)
-class Paragraph:
-    text: str
-    note: bool = False       # something missing from the report
-    link: str | None = None  # a relative path, shown as a link after the text
-
-
-@dataclasses.dataclass(frozen=True)
-class Cell:
-    text: str
-    bold: bool = False
-
-
-@dataclasses.dataclass(frozen=True)
-class Table:
-    headers: list[str]
-    rows: list[list[Cell]]
-
-
-@dataclasses.dataclass(frozen=True)
-class Figure:
-    title: str
-    path: Path               # an existing image file
-
-
-Block = Heading | Paragraph | Table | Figure
 
 
 def write_report(results: dict, out: Path) -> Path:
@@ -69,9 +29,9 @@ def write_report(results: dict, out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     blocks = (_title_blocks(results) + _table_blocks(results) + _vae_blocks(results, out)
               + _figure_blocks(results, out) + _timing_blocks(results))
-    (out / "report.md").write_text(_markdown(blocks, out), encoding="utf-8")
+    (out / "report.md").write_text(render_markdown(blocks, out), encoding="utf-8")
     path = out / "report.html"
-    path.write_text(_html(_title(results), blocks), encoding="utf-8")
+    path.write_text(render_html(_title(results), blocks), encoding="utf-8")
     return path
 
 
@@ -89,9 +49,9 @@ def write_grid_report(grid: dict, out: Path) -> Path:
                    if results.get("out") else Paragraph(f"{partners}.")]
         blocks += _table_blocks(results, level=3)
     blocks += _grid_timing_blocks(grid)
-    (out / "report.md").write_text(_markdown(blocks, out), encoding="utf-8")
+    (out / "report.md").write_text(render_markdown(blocks, out), encoding="utf-8")
     path = out / "report.html"
-    path.write_text(_html(blocks[0].text, blocks), encoding="utf-8")
+    path.write_text(render_html(blocks[0].text, blocks), encoding="utf-8")
     return path
 
 
@@ -162,11 +122,11 @@ def _glance_table(documents: list[dict], partner: str) -> Table:
         line = [Cell(name)]
         for layout, scores in judged.items():
             s = scores.get(name)
-            line.append(Cell(_mean_se_text(s.mean, s.se, ".1f"), s.mean == best[layout]) if s
+            line.append(Cell(mean_se_text(s.mean, s.se, ".1f"), s.mean == best[layout]) if s
                         else Cell("-"))
         for k, summary in enumerate(summaries):
             mean, se, count = summary.get(name, (math.nan, math.nan, 0))
-            line.append(Cell(_mean_se_text(mean, se, ".2f") + ("" if k else f" ({count})")))
+            line.append(Cell(mean_se_text(mean, se, ".2f") + ("" if k else f" ({count})")))
         rows.append(line)
     return Table(["method"] + list(judged) + header, rows)
 
@@ -181,7 +141,7 @@ def _grid_vae_blocks(documents: list[dict]) -> list[Block]:
             claim = "; ".join(f"{ref}: {claim_text(holds)}"
                               for ref, holds in coverage.get(name, {}).get("verdict", {}).items())
             rows.append([Cell(results["layout"]), Cell(name), Cell(f"{target:g}"), Cell(f"{v['served']['kl']:.1f}"),
-                         Cell(_num(ratio, ".2f"), 0.7 <= ratio <= 1.0), Cell(claim or "not measured")])
+                         Cell(num(ratio, ".2f"), 0.7 <= ratio <= 1.0), Cell(claim or "not measured")])
     if not rows:
         return []
     return [Heading(2, "Generative models"),
@@ -228,7 +188,7 @@ def _stage_kind(stage: str) -> str:
 
 def results_markdown(results: dict) -> str:
     """The results table and the significance tables, as Markdown."""
-    return _markdown(_table_blocks(results), Path("."))
+    return render_markdown(_table_blocks(results), Path("."))
 
 
 def _title(results: dict) -> str:
@@ -290,8 +250,8 @@ def _results_table(results: dict) -> Table:
         for partner, s in row.scores.items():
             marked = not judged_with(results, row.method, partner)
             bold = s.mean == best[partner] and not marked
-            line += [Cell(_mean_se_text(s.mean, s.se, ".1f") + (" (exploitable)" if marked else ""), bold),
-                     Cell(_mean_se_text(s.normalised, s.normalised_se, ".2f"), bold)]
+            line += [Cell(mean_se_text(s.mean, s.se, ".1f") + (" (exploitable)" if marked else ""), bold),
+                     Cell(mean_se_text(s.normalised, s.normalised_se, ".2f"), bold)]
         cells.append(line)
     return Table(headers, cells)
 
@@ -300,8 +260,8 @@ def _significance_table(results: dict, partner: str) -> Table:
     rows = []
     for c in comparisons(results, partner):
         verdict = "n/a" if math.isnan(c.p) else "yes" if c.significant else "no"
-        rows.append([Cell(f"{c.a} > {c.b}"), Cell(_num(c.difference, "+.1f")), Cell(_num(c.t, ".2f")),
-                     Cell(_num(c.p, ".3g")), Cell(_num(c.p_holm, ".3g")), Cell(verdict, c.significant)])
+        rows.append([Cell(f"{c.a} > {c.b}"), Cell(num(c.difference, "+.1f")), Cell(num(c.t, ".2f")),
+                     Cell(num(c.p, ".3g")), Cell(num(c.p_holm, ".3g")), Cell(verdict, c.significant)])
     return Table(["hypothesis", "difference", "t", "p", "p (Holm)", "significant"], rows)
 
 
@@ -315,7 +275,7 @@ def _vae_blocks(results: dict, out: Path) -> list[Block]:
         served, target = v["served"], v["kl_target"]
         ratio = served["kl"] / target if math.isfinite(target) else math.nan
         rows.append([Cell(name), Cell(str(v["trajectories"])), Cell(str(v["epochs"])), Cell(f"{target:g}"),
-                     Cell(str(served["epoch"])), Cell(f"{served['kl']:.1f}"), Cell(_num(ratio, ".2f"),
+                     Cell(str(served["epoch"])), Cell(f"{served['kl']:.1f}"), Cell(num(ratio, ".2f"),
                                                                                    0.7 <= ratio <= 1.0),
                      Cell(f"{v['max_val_kl']:.1f}"), Cell(f"{served['ll']:.3f}"), Cell(f"{v['wall_s']:.0f}")])
     blocks: list[Block] = [
@@ -396,59 +356,3 @@ def _timing_blocks(results: dict) -> list[Block]:
         blocks.append(Table(["method", "Cooperator training (s)"],
                             [[Cell(name), Cell(f"{seconds:.1f}")] for name, seconds in trained]))
     return blocks
-
-
-def _num(x: float, spec: str) -> str:
-    return "n/a" if math.isnan(x) else format(x, spec)
-
-
-def _mean_se_text(mean: float, se: float, spec: str) -> str:
-    return "n/a" if math.isnan(mean) else f"{format(mean, spec)} ± {_num(se, spec)}"
-
-
-def _html(title: str, blocks: list[Block]) -> str:
-    body = "\n".join(_html_block(b) for b in blocks)
-    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n<title>{html.escape(title)}</title>'
-            f"\n<style>{CSS}</style>\n</head>\n<body>\n{body}\n</body>\n</html>\n")
-
-
-def _html_block(block: Block) -> str:
-    e = html.escape
-    if isinstance(block, Heading):
-        return f"<h{block.level}>{e(block.text)}</h{block.level}>"
-    if isinstance(block, Paragraph):
-        # every report.md has its report.html beside it: the HTML links to the HTML
-        href = block.link.removesuffix(".md") + ".html" if block.link and block.link.endswith(".md") else block.link
-        text = e(block.text) + (f' <a href="{e(href)}">{e(href)}</a>' if block.link else "")
-        return f'<p class="note">{text}</p>' if block.note else f"<p>{text}</p>"
-    if isinstance(block, Table):
-        head = "".join(f"<th>{e(h)}</th>" for h in block.headers)
-        rows = "\n".join("<tr>" + "".join(f"<td><b>{e(c.text)}</b></td>" if c.bold else f"<td>{e(c.text)}</td>"
-                                          for c in row) + "</tr>" for row in block.rows)
-        return f"<table>\n<tr>{head}</tr>\n{rows}\n</table>"
-    mime = mimetypes.guess_type(block.path.name)[0] or "application/octet-stream"
-    data = base64.b64encode(block.path.read_bytes()).decode("ascii")
-    return (f'<figure><img alt="{e(block.title)}" src="data:{mime};base64,{data}">'
-            f"<figcaption>{e(block.title)}</figcaption></figure>")
-
-
-def _markdown(blocks: list[Block], out: Path) -> str:
-    return "\n\n".join(_markdown_block(b, out) for b in blocks) + "\n"
-
-
-def _markdown_block(block: Block, out: Path) -> str:
-    if isinstance(block, Heading):
-        return f"{'#' * block.level} {block.text}"
-    if isinstance(block, Paragraph):
-        text = f"*{block.text}*" if block.note else block.text
-        return text + (f" [{block.link}]({block.link})" if block.link else "")
-    if isinstance(block, Table):
-        lines = ["| " + " | ".join(_md_text(h) for h in block.headers) + " |", "|---" * len(block.headers) + "|"]
-        lines += ["| " + " | ".join(f"**{_md_text(c.text)}**" if c.bold and c.text else _md_text(c.text)
-                                    for c in row) + " |" for row in block.rows]
-        return "\n".join(lines)
-    return f"![{_md_text(block.title)}]({Path(os.path.relpath(block.path, out)).as_posix()})"
-
-
-def _md_text(text: str) -> str:
-    return text.replace("|", "\\|")

@@ -13,7 +13,8 @@ import numpy as np
 from gamma_coop.data.sequences import Replayer, covering_windows, to_sequences
 from gamma_coop.generative.adapt import marginal_log_likelihood
 from gamma_coop.generative.partner import vae_agent
-from gamma_coop.generative.vae import ACCURACY_MODES, VAE, action_accuracy, evaluate
+from gamma_coop.generative.accuracy import ACCURACY_MODES, action_accuracy
+from gamma_coop.generative.vae import VAE, evaluate
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.bc import bc_accuracy
 from gamma_coop.partners.population import Population

@@ -29,7 +29,7 @@ from gamma_coop.overcooked.oai_format import state_from_oai_dict, state_to_oai_d
 from gamma_coop.overcooked.spaces import Box, Discrete
 from gamma_coop.overcooked.state import (DISH, EAST, ENCODINGS, EVENTS, FEATURIZED_SIZE, INTERACT, LOSSLESS_CHANNELS,
                                          NORTH, NOTHING, NUM_ACTIONS, ONION, SOUP, SOUTH, STAY, TERRAIN_CHANNELS,
-                                         TOMATO, WEST, State)
+                                         TOMATO, WEST, State, check_actions, traced)
 
 class Items(NamedTuple):
     """What lies on the cells and in the hands: the part of the state the interacts change."""
@@ -145,7 +145,7 @@ class Overcooked:
         """The layout's standard start: players on their start cells facing north, empty hands and pots."""
         if self._layout_start is not None and positions is None:
             return self._layout_start
-        if positions is not None and not _traced(positions):  # given by a caller (reset draws them in jit)
+        if positions is not None and not traced(positions):  # given by a caller (reset draws them in jit)
             problems = self.position_problems(np.asarray(positions))
             if problems:
                 raise ValueError(f"start positions {np.asarray(positions).tolist()} do not fit layout "
@@ -393,22 +393,6 @@ class Overcooked:
         """[2, 96] float32 per-player features, equal to overcooked_ai's `featurize_state` (NO_COUNTERS_PARAMS)."""
         self.check_layout(state)
         return observations.featurized(self, state)
-
-
-def _traced(x) -> bool:
-    """Whether `x` holds values unknown until run time (inside jit or vmap)."""
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(x))
-
-
-def check_actions(actions) -> None:
-    """Refuse what is not a pair of integer actions in 0..5, where the values are known (not a tracer): the
-    jitted step would read -1 as an orientation and 6, 7 as no-ops."""
-    if _traced(actions):
-        return
-    a = np.asarray(actions)
-    if a.shape != (2,) or not np.issubdtype(a.dtype, np.integer) or a.min() < 0 or a.max() >= NUM_ACTIONS:
-        raise ValueError(f"actions must be two integers in 0..{NUM_ACTIONS - 1} (one per player), got "
-                         f"{a.tolist() if a.size <= 8 else a.shape} of dtype {a.dtype}")
 
 
 def example_obs(layout: str, encoding: str) -> jax.Array:

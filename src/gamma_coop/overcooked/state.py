@@ -1,10 +1,11 @@
-"""The game's vocabulary and its state: actions, objects, events, observation sizes, and the `State` pytree
-(fixed-shape arrays, so every function of it jits and vmaps). The rules live in `env`; conversions to
-overcooked_ai's dicts in `oai_format`."""
+"""The game's vocabulary and its state: actions, objects, events, observation sizes, the `State` pytree
+(fixed-shape arrays, so every function of it jits and vmaps), and the check of actions given eagerly. The rules
+live in `env`; conversions to overcooked_ai's dicts in `oai_format`."""
 
 from __future__ import annotations
 
 import jax
+import numpy as np
 from flax import struct
 
 # Actions, in overcooked_ai's index order.
@@ -47,3 +48,19 @@ class State:
     timestep: jax.Array     # int32[]
     all_orders: jax.Array   # bool[4, 4]   recipes (onions, tomatoes) that are orders
     bonus_orders: jax.Array  # bool[4, 4]  recipes worth the order bonus
+
+
+def traced(x) -> bool:
+    """Whether `x` holds values unknown until run time (inside jit or vmap)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(x))
+
+
+def check_actions(actions) -> None:
+    """Refuse what is not a pair of integer actions in 0..5, where the values are known (not a tracer): the
+    jitted step would read -1 as an orientation and 6, 7 as no-ops."""
+    if traced(actions):
+        return
+    a = np.asarray(actions)
+    if a.shape != (2,) or not np.issubdtype(a.dtype, np.integer) or a.min() < 0 or a.max() >= NUM_ACTIONS:
+        raise ValueError(f"actions must be two integers in 0..{NUM_ACTIONS - 1} (one per player), got "
+                         f"{a.tolist() if a.size <= 8 else a.shape} of dtype {a.dtype}")

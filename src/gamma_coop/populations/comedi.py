@@ -25,8 +25,8 @@ from rich.console import Console
 from gamma_coop.artifacts import load_checkpoint, save_checkpoint
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import policy_partner
-from gamma_coop.partners.population import Member, Population, load_population, save_population
 from gamma_coop.partners import Agent
+from gamma_coop.partners.population import Member, Population, load_population, save_population
 from gamma_coop.partners.rollout import play, selfplay_returns
 from gamma_coop.rl.loop import train_runs
 from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, PPOConfig, Scenario, make_trainer

@@ -22,8 +22,8 @@ from gamma_coop.artifacts import load_checkpoint
 from gamma_coop.nets.policy import PolicyNet
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners import policy_partner
-from gamma_coop.partners.population import Member, Population, load_population, save_population
 from gamma_coop.partners import Agent
+from gamma_coop.partners.population import Member, Population, load_population, save_population
 from gamma_coop.partners.rollout import selfplay_returns
 from gamma_coop.rl.loop import RunResult, train_runs
 from gamma_coop.rl.ppo import PPOConfig, make_trainer

@@ -17,9 +17,10 @@ self-play / cross-play / mixed-play thirds, each with its own reward sign, loss 
 (seeds, population members) are `jax.vmap`ped over the Runner. Inside it, read top to bottom: `new_episodes`
 (the per-episode draw of seat, partner and self-play), `slot_actions` (who plays each slot), `env_step` (one
 step of every env, a `Transition`), then GAE, `loss_fn` and `update` (the rollout, then all epochs of SGD).
-Besides the losses each update logs approx KL, the clip fraction and the critic's explained variance. Feed-forward and recurrent nets share the
-code path: samples are sequences of `chunk_len` steps (1 for feed-forward) whose GRU state is the one the
-rollout had at the chunk start (truncated BPTT), reset at episode starts.
+Besides the losses each update logs approx KL, the clip fraction and the critic's explained variance
+(`rl.losses`; the configuration is `rl.config.PPOConfig`). Feed-forward and recurrent nets share the code path:
+samples are sequences of `chunk_len` steps (1 for feed-forward) whose GRU state is the one the rollout had at
+the chunk start (truncated BPTT), reset at episode starts.
 """
 
 from __future__ import annotations
@@ -33,67 +34,12 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gamma_coop.nets.policy import NetConfig, PolicyNet, with_context
+from gamma_coop.nets.policy import PolicyNet, with_context
 from gamma_coop.overcooked import Overcooked, observe
 from gamma_coop.partners import Partner, drive
-
-
-@dataclasses.dataclass(frozen=True)
-class PPOConfig:
-    num_envs: int = 32
-    num_steps: int = 400          # rollout steps per update (per env)
-    total_steps: int = 2_000_000  # env steps over the whole run (each env step = 2 player transitions)
-    epochs: int = 4
-    minibatches: int = 4
-    lr: float = 1e-3
-    anneal_lr: bool = True
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_eps: float = 0.2
-    ent_coef: float = 0.01
-    vf_coef: float = 0.5
-    value_loss: str = "clipped"   # "clipped" (PPO's) or "huber"
-    huber_delta: float = 10.0
-    value_norm: bool = False      # normalise value targets by running statistics (MAPPO's ValueNorm)
-    max_grad_norm: float = 0.5
-    shaping_horizon: int = 1_000_000  # shaped reward weight falls linearly from 1 to 0 over these env steps
-    chunk_len: int = 1            # BPTT chunk for recurrent nets; must divide num_steps
-    random_start: bool = True     # random start cells (overcooked_ai's random_start_pos)
-    horizon: int = 400
-    updates_per_call: int = 5     # updates per jitted `train` call (the progress / checkpoint granularity)
-    net: NetConfig = NetConfig()
-
-    def __post_init__(self):
-        if self.value_loss not in ("clipped", "huber"):
-            raise ValueError(f"value_loss must be 'clipped' or 'huber', not {self.value_loss!r}")
-        if self.num_steps % self.chunk_len:
-            raise ValueError(f"chunk_len {self.chunk_len} must divide num_steps {self.num_steps}")
-        if self.net.gru == 0 and self.chunk_len != 1:
-            raise ValueError("chunk_len > 1 only makes sense for a recurrent net")
-        sequences = self.num_envs * 2 * self.num_steps // self.chunk_len
-        if sequences % self.minibatches:
-            raise ValueError(f"{sequences} training sequences do not split into {self.minibatches} minibatches")
-
-    @property
-    def steps_per_update(self) -> int:
-        return self.num_envs * self.num_steps
-
-    @property
-    def num_calls(self) -> int:
-        return max(1, -(-self.total_steps // (self.steps_per_update * self.updates_per_call)))
-
-    @property
-    def num_updates(self) -> int:
-        return self.num_calls * self.updates_per_call
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "PPOConfig":
-        d = dict(d)
-        d["net"] = NetConfig.from_dict(d["net"])
-        return cls(**d)
+from gamma_coop.rl.config import PPOConfig
+from gamma_coop.rl.losses import (explained_variance, gae, normalise_per_kind, ppo_loss, update_value_stats,
+                                  value_moments)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -195,13 +141,18 @@ class Trainer:
     net: PolicyNet
     init: Callable
     train: Callable
-    rollout: Callable  # rollout(runner, partner_params, bonus_params) -> (runner, Transition [T, ...]), as train sees it
+    rollout: Callable  # (runner, partner_params, bonus_params) -> (runner, Transition [T, ...]), as train sees it
 
 
 def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(),
                  partner: Optional[Partner] = None,
                  reward_bonus: Optional[Callable] = None, context=None, context_params=None) -> Trainer:
     """Build the pure init/train functions of one run.
+
+    One closure of about 250 lines, on purpose (the one function here over 120 lines): its parts --
+    `new_episodes`, `slot_actions`, `env_step`, GAE, `loss_fn`, `update` -- are traced into one jitted `train`
+    and share the run's static configuration (env, partner, scenario masks, net) by closure, as PureJaxRL's
+    `make_train` does; as module functions each would take a dozen static arguments.
 
     context (a `gamma_coop.partners.zcond.Context`, with its `context_params`) makes a z-conditioned learner:
     each slot's policy also reads context.features of what the other slot's player has done this episode.
@@ -295,7 +246,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
     def value_denorm(stats, v):
         if not cfg.value_norm:
             return v
-        mean, var = _value_moments(stats)
+        mean, var = value_moments(stats)
         return v * jnp.sqrt(var) + mean
 
     def policy_step(params, hidden, obs, first):
@@ -406,10 +357,10 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
         advantage, target = gae(values, traj.reward, traj.done.astype(jnp.float32), value_denorm(stats, last_value),
                                 cfg.gamma, cfg.gae_lambda)
         if cfg.value_norm:
-            stats = _update_value_stats(stats, target, traj.trains)
+            stats = update_value_stats(stats, target, traj.trains)
         mask = traj.trains.astype(jnp.float32)  # [T, E, 2]
         explained = explained_variance(values, target, mask)
-        advantage = _normalise_per_kind(advantage, mask, kinds, len(scenario.kinds))
+        advantage = normalise_per_kind(advantage, mask, kinds, len(scenario.kinds))
 
         L = cfg.chunk_len
         C = T // L
@@ -465,58 +416,6 @@ def _expand(mask, x):
     return mask.reshape(-1, *([1] * (x.ndim - 1)))
 
 
-def gae(values, rewards, dones, last_value, gamma: float, lam: float):
-    """Generalised advantage estimates and value targets. values/rewards [T, E, 2], dones [T, E] (the
-    transition ended its episode), last_value [E, 2] the value of the state after the last transition."""
-    def body(carry, x):
-        next_adv, next_value = carry
-        value, reward, done = x
-        live = 1.0 - done[:, None]
-        delta = reward + gamma * next_value * live - value
-        adv = delta + gamma * lam * live * next_adv
-        return (adv, value), adv
-    _, adv = jax.lax.scan(body, (jnp.zeros_like(last_value), last_value), (values, rewards, dones), reverse=True)
-    return adv, adv + values
-
-
-def ppo_loss(cfg: PPOConfig, logits, values, batch: dict, value_stats):
-    """The PPO objective of one minibatch from the network's outputs (logits [L, N, A], every critic head's
-    values [L, N, K]): the clipped surrogate, the clipped or Huber value loss (on normalised targets under
-    value_norm), minus the entropy bonus; each term a `weight`-weighted sum over the trained samples (`mask`)
-    divided by their number. batch: action, log_prob, value, advantage, target, mask, weight [L, N]; head [N],
-    the critic head of each sequence. Returns (loss, metrics)."""
-    value = jnp.take_along_axis(values, batch["head"][None, :, None], -1)[..., 0]
-    log_probs = jax.nn.log_softmax(logits)
-    log_prob = jnp.take_along_axis(log_probs, batch["action"][..., None], -1)[..., 0]
-    entropy = -jnp.sum(jnp.exp(log_probs) * log_probs, -1)
-    ratio = jnp.exp(log_prob - batch["log_prob"])
-    adv = batch["advantage"]
-    pg = -jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
-    target = _normalise(cfg, value_stats, batch["target"])
-    old_value = _normalise(cfg, value_stats, batch["value"])
-    if cfg.value_loss == "clipped":
-        clipped = old_value + jnp.clip(value - old_value, -cfg.clip_eps, cfg.clip_eps)
-        vl = 0.5 * jnp.maximum(jnp.square(value - target), jnp.square(clipped - target))
-    else:
-        vl = optax.huber_loss(value, target, delta=cfg.huber_delta)
-    w = batch["weight"]
-    denom = jnp.maximum(jnp.sum(batch["mask"]), 1.0)
-    mean = lambda x: jnp.sum(w * x) / denom
-    loss = mean(pg) + cfg.vf_coef * mean(vl) - cfg.ent_coef * mean(entropy)
-    masked = lambda x: jnp.sum(batch["mask"] * x) / denom
-    return loss, dict(policy_loss=mean(pg), value_loss=mean(vl), entropy=mean(entropy),
-                      approx_kl=masked((ratio - 1) - jnp.log(ratio)),
-                      clip_fraction=masked((jnp.abs(ratio - 1) > cfg.clip_eps).astype(jnp.float32)))
-
-
-def explained_variance(values, targets, mask):
-    """1 - Var(target - value) / Var(target) over the trained samples: 1 for a perfect critic, 0 for one that
-    predicts the mean, negative for a worse one."""
-    n = jnp.maximum(mask.sum(), 1.0)
-    var = lambda x: jnp.sum(mask * jnp.square(x - jnp.sum(mask * x) / n)) / n
-    return 1.0 - var(targets - values) / jnp.maximum(var(targets), 1e-8)
-
-
 def _episode_metrics(traj: Transition, kinds, num_kinds, num_partners):
     """Sums and counts of the episodes that ended in this rollout, per env kind and per partner identity,
     so callers can average over any window of updates."""
@@ -530,39 +429,3 @@ def _episode_metrics(traj: Transition, kinds, num_kinds, num_partners):
     out["partner_episodes"] = jnp.sum(by_partner, (0, 1))
     out["partner_return_sum"] = jnp.sum(by_partner * ret, (0, 1))
     return out
-
-
-def _normalise_per_kind(advantage, mask, kinds, num_kinds):
-    """Advantages normalised separately within each env kind's trained samples, so a kind's loss weight
-    (not its reward scale) sets its share of the gradient."""
-    out = advantage
-    for k in range(num_kinds):
-        m = mask * (kinds == k)[None, :, None]
-        n = jnp.maximum(m.sum(), 1.0)
-        mean = jnp.sum(m * advantage) / n
-        std = jnp.sqrt(jnp.sum(m * jnp.square(advantage - mean)) / n)
-        out = jnp.where(m > 0, (advantage - mean) / (std + 1e-8), out)
-    return out
-
-
-_VALUE_NORM_DECAY = 0.999
-
-
-def _value_moments(stats):
-    debias = jnp.maximum(stats[2], 1e-5)
-    mean, mean_sq = stats[0] / debias, stats[1] / debias
-    return mean, jnp.maximum(mean_sq - mean ** 2, 1e-2)
-
-
-def _update_value_stats(stats, targets, mask):
-    m = mask.astype(jnp.float32)
-    n = jnp.maximum(m.sum(), 1.0)
-    batch = jnp.array([jnp.sum(m * targets) / n, jnp.sum(m * targets ** 2) / n, 1.0])
-    return stats * _VALUE_NORM_DECAY + batch * (1 - _VALUE_NORM_DECAY)
-
-
-def _normalise(cfg, stats, x):
-    if not cfg.value_norm:
-        return x
-    mean, var = _value_moments(stats)
-    return (x - mean) / jnp.sqrt(var)

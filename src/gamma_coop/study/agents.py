@@ -53,9 +53,8 @@ def check_source(source: str, base_dir: Path, roots: list[Path]) -> PartnerSourc
     return parsed
 
 
-def load_agent(source: str, base_dir: Path, roots: list[Path]) -> Agent:
-    """The Agent of a config's source (named as written there), parsed and loaded once."""
-    parsed = check_source(source, base_dir, roots)
+def load_agent(parsed: PartnerSource, source: str) -> Agent:
+    """The Agent of a config's source, as `check_source` parsed it (named as the config writes it)."""
     try:
         return dataclasses.replace(parsed.load(default="all"), source=source)
     except SourceError as err:

@@ -23,7 +23,7 @@ import tomllib
 from pathlib import Path
 from typing import Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,39}$")
 
@@ -113,6 +113,7 @@ class StudyConfig(_Strict):
     attention: Optional[Attention] = None
     final: Optional[Final] = None
     base_dir: Path = Path(".")          # the config file's folder (set by load_config)
+    _parsed: dict = PrivateAttr(default_factory=dict)  # agent name -> its source, parsed once by parse_config
 
     @model_validator(mode="after")
     def _references(self):
@@ -137,6 +138,10 @@ class StudyConfig(_Strict):
 
     def agent(self, name: str) -> AgentSpec:
         return next(a for a in self.agents if a.name == name)
+
+    def parsed_source(self, name: str):
+        """An agent's source as parse_config checked it (a PartnerSource, its path resolved under the roots)."""
+        return self._parsed[name]
 
     @property
     def layouts(self) -> list[str]:
@@ -172,7 +177,7 @@ def parse_config(data: dict, base_dir: Path = Path("."), source: str = "<config>
         for layout in config.layouts:
             check_layout(layout)
         for agent in config.agents:
-            check_source(agent.source, config.base_dir, config.agent_root_paths)
+            config._parsed[agent.name] = check_source(agent.source, config.base_dir, config.agent_root_paths)
     except (AgentSourceError, ValueError) as err:
         raise StudyConfigError(f"{source}: {err}") from None
     return config

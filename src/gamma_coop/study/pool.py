@@ -35,7 +35,7 @@ class AgentPool:
         for spec in c.agents:
             if not is_human(spec.source):
                 progress(f"loading agent {spec.name} ({spec.source})")
-                self.agents[spec.name] = load_agent(spec.source, c.base_dir, c.agent_root_paths)
+                self.agents[spec.name] = load_agent(c.parsed_source(spec.name), spec.source)
         for condition, practice in sorted(self.conditions(), key=lambda x: (x[0].layout, x[0].agent, x[1])):
             progress(f"compiling {condition.layout}" + ("" if is_human(c.agent(condition.agent).source)
                                                         else f" with {condition.agent}"))
