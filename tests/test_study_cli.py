@@ -88,6 +88,7 @@ def test_holm():
 def test_bad_input_gets_one_clear_message(tmp_path):
     cases = [
         (["study", "serve", "--config", str(tmp_path / "none.toml")], "no such config file"),
+        (["study", "serve", "--config", str(tmp_path / "[bold]none.toml")], "[bold]none.toml: no such config"),
         (["study", "export", "--out", "x.npz"], "give either --config STUDY.toml or --db URL"),
         (["study", "export", "--db", f"sqlite:///{tmp_path}/none.db", "--out", "x.npz"], "no such database"),
         (["play", "--agent", "pickle:x", "--no-open", "--db", str(tmp_path / "p.db")], "unknown kind 'pickle'"),

@@ -14,27 +14,21 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from gamma_coop.cli.common import console, err_console, fail  # one error line, markup escaped
+
 study_app = typer.Typer(help="The human study: serve it, export its games, report its results.",
                         no_args_is_help=True, pretty_exceptions_enable=False)
-console = Console(soft_wrap=True)
-err_console = Console(stderr=True, soft_wrap=True)
 ADMIN_TOKEN_ENV = "GAMMA_STUDY_ADMIN_TOKEN"
-
-
-def _fail(message: str) -> None:
-    err_console.print(f"[bold red]error:[/] {message}")
-    raise typer.Exit(2)
 
 
 def _need_study_extra() -> None:
     try:
         import fastapi, sqlalchemy, uvicorn  # noqa: F401
     except ImportError as err:
-        _fail(f"the study needs its extra packages ({err.name} is missing): pip install 'gamma-coop[study]'")
+        fail(f"the study needs its extra packages ({err.name} is missing): pip install 'gamma-coop[study]'")
 
 
 def _config(path: Path):
@@ -43,21 +37,21 @@ def _config(path: Path):
     try:
         return load_config(path)
     except StudyConfigError as err:
-        _fail(str(err))
+        fail(str(err))
 
 
 def _database(config: Optional[Path], db: Optional[str]):
     """The study database, named by the config (its [study].database) or directly by --db URL."""
     if (config is None) == (db is None):
-        _fail("give either --config STUDY.toml or --db URL")
+        fail("give either --config STUDY.toml or --db URL")
     url = _config(config).database_url if config else db
     if url.startswith("sqlite:///") and not Path(url.removeprefix("sqlite:///")).is_file():
-        _fail(f"{url}: no such database (has the study been served yet?)")
+        fail(f"{url}: no such database (has the study been served yet?)")
     from gamma_coop.study.storage import Database, DatabaseUnusable
     try:
         return Database(url)
     except DatabaseUnusable as err:
-        _fail(str(err))
+        fail(str(err))
 
 
 def _runtime(config, token: Optional[str] = None):
@@ -67,7 +61,7 @@ def _runtime(config, token: Optional[str] = None):
     try:
         return Runtime(config, token)
     except DatabaseUnusable as err:
-        _fail(str(err))
+        fail(str(err))
 
 
 def _prepare(runtime) -> None:
@@ -76,7 +70,7 @@ def _prepare(runtime) -> None:
         try:
             runtime.prepare(progress=lambda message: status.update(message))
         except (AgentSourceError, ValueError) as err:
-            _fail(str(err))
+            fail(str(err))
     if runtime.interrupted_games:
         err_console.print(f"[yellow]{runtime.interrupted_games} games left running by an earlier server are now "
                           f"marked incomplete[/]")
@@ -166,9 +160,9 @@ def export(out: Path = typer.Option(..., help="trajectory file (.npz) to write")
             export = export_games(database, out, practice, incomplete, attentive_only,
                                   progress=lambda d, t: progress.update(task, completed=d, total=t))
     except NoGamesError as err:
-        _fail(str(err))
+        fail(str(err))
     except OSError as err:
-        _fail(f"{out}: cannot be written ({err.strerror or err})")
+        fail(f"{out}: cannot be written ({err.strerror or err})")
     for line in export.damaged:
         err_console.print(f"[yellow]left out:[/] {escape(line)}")
     path, games = export.path, export.games
@@ -198,7 +192,7 @@ def report(out: Path = typer.Option(Path("study_report"), help="folder for repor
         try:
             path = write_report(result, out, title)
         except OSError as err:
-            _fail(f"{out}: cannot be written ({err.strerror or err})")
+            fail(f"{out}: cannot be written ({err.strerror or err})")
     table = Table("layout", "agent", "rounds", "score (mean +- SE)", title="team score per agent")
     for r in result.scores:
         table.add_row(r.layout, r.agent, str(r.n), f"{r.mean:.1f} +- {r.se:.1f}")
@@ -233,9 +227,9 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. z
             parsed = check_source(agent, Path.cwd(), [(Path.cwd() / root).resolve() for root in PLAY_ROOTS])
             layout = parsed.trained_on() or "cramped_room"
         except AgentSourceError as err:
-            _fail(str(err))
+            fail(str(err))
         except SourceError as err:
-            _fail(str(AgentSourceError.of(err)))
+            fail(str(AgentSourceError.of(err)))
     database = db.resolve() if db else Path(tempfile.mkdtemp(prefix="gamma-play-")) / "play.db"
     data = {"study": {"title": "gamma play", "database": f"sqlite:///{database}", "tick_ms": tick_ms,
                       "horizon": horizon, "agent_roots": PLAY_ROOTS},
@@ -243,7 +237,7 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. z
     try:
         config = parse_config(data, Path.cwd(), "gamma play")
     except StudyConfigError as err:
-        _fail(str(err))
+        fail(str(err))
     runtime = _runtime(config)
     _prepare(runtime)
     url = f"http://{host}:{port}/s/{runtime.enroll('local').token}"
@@ -269,7 +263,7 @@ def bench_study(games: int = typer.Option(20, min=1, help="concurrent scripted p
             r = run_bench(games, layout, tick_ms, horizon, agent, hostile=hostile,
                           progress=lambda message: status.update(message))
         except (RuntimeError, ValueError) as err:  # ValueError: e.g. an unknown layout
-            _fail(str(err))
+            fail(str(err))
     table = Table("measure", "value", "target", title=f"study load: {games} games x {horizon} steps on {layout} "
                   f"({r.wall_s:.0f} s)")
     table.add_row("tick interval p50 (server)", f"{r.tick_p50_ms:.1f} ms", f"{tick_ms} ms")
