@@ -132,6 +132,21 @@ def test_gamma_eval_parses_and_loads_each_agent_once(monkeypatch):
     assert calls == {"parse": 2, "load": 2, "population": 2}
 
 
+def test_gamma_play_parses_and_loads_its_agent_once(monkeypatch, tmp_path):
+    """gamma play reads the agent's layout off its manifest and hands the parsed source to the study's config."""
+    pytest.importorskip("fastapi")
+    from typer.testing import CliRunner
+
+    from gamma_coop.cli.app import app
+    from gamma_coop.study import cli as study_cli
+    monkeypatch.setattr(study_cli, "_serve", lambda *args, **kwargs: None)  # everything but the server
+    calls = _count_parses_and_loads(monkeypatch)
+    r = CliRunner().invoke(app, ["play", "--agent", "zoo:cramped_room/bc_test", "--no-open",
+                                 "--db", str(tmp_path / "play.db")])
+    assert r.exit_code == 0, r.output
+    assert "on cramped_room" in r.output and calls == {"parse": 1, "load": 1, "population": 1}
+
+
 def test_a_studys_agents_are_parsed_and_loaded_once(monkeypatch, population_dir):
     from gamma_coop.study.config import parse_config
     from gamma_coop.study.pool import AgentPool

@@ -220,12 +220,13 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. z
     """Play one game in the browser with an agent (a local study of one round; Ctrl-C to stop)."""
     _need_study_extra()
     from gamma_coop.study.config import StudyConfigError, parse_config
+    checked = {}
     if layout is None:  # the agent's own game: read it after the same checks the study makes (agent roots)
         from gamma_coop.sources import SourceError
         from gamma_coop.study.agents import AgentSourceError, check_source
         try:  # its manifest, not the agent: the study loads it once
-            parsed = check_source(agent, Path.cwd(), [(Path.cwd() / root).resolve() for root in PLAY_ROOTS])
-            layout = parsed.trained_on() or "cramped_room"
+            checked["agent"] = check_source(agent, Path.cwd(), [(Path.cwd() / root).resolve() for root in PLAY_ROOTS])
+            layout = checked["agent"].trained_on() or "cramped_room"
         except AgentSourceError as err:
             fail(str(err))
         except SourceError as err:
@@ -235,7 +236,7 @@ def play(agent: str = typer.Option("scripted:random", help="agent source, e.g. z
                       "horizon": horizon, "agent_roots": PLAY_ROOTS},
             "agents": [{"name": "agent", "source": agent}], "rounds": {"layouts": [layout], "survey": False}}
     try:
-        config = parse_config(data, Path.cwd(), "gamma play")
+        config = parse_config(data, Path.cwd(), "gamma play", checked)
     except StudyConfigError as err:
         fail(str(err))
     runtime = _runtime(config)

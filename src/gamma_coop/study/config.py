@@ -162,8 +162,10 @@ class StudyConfig(_Strict):
         return [(self.base_dir / root).resolve() for root in self.study.agent_roots]
 
 
-def parse_config(data: dict, base_dir: Path = Path("."), source: str = "<config>") -> StudyConfig:
-    """A validated StudyConfig from a parsed TOML dict; layouts and agent sources are checked too."""
+def parse_config(data: dict, base_dir: Path = Path("."), source: str = "<config>",
+                 checked: Optional[dict] = None) -> StudyConfig:
+    """A validated StudyConfig from a parsed TOML dict; layouts and agent sources are checked too. `checked`: agent
+    name -> its source as `check_source` already parsed it with this config's roots (gamma play's), kept as is."""
     from gamma_coop.overcooked.layouts import check_layout
     from gamma_coop.study.agents import AgentSourceError, check_source
     try:
@@ -177,7 +179,8 @@ def parse_config(data: dict, base_dir: Path = Path("."), source: str = "<config>
         for layout in config.layouts:
             check_layout(layout)
         for agent in config.agents:
-            config._parsed[agent.name] = check_source(agent.source, config.base_dir, config.agent_root_paths)
+            config._parsed[agent.name] = (checked or {}).get(agent.name) or check_source(
+                agent.source, config.base_dir, config.agent_root_paths)
     except (AgentSourceError, ValueError) as err:
         raise StudyConfigError(f"{source}: {err}") from None
     return config
