@@ -111,9 +111,8 @@ class PartnerSource:
             raise SourceError(self, "a human partner is not loaded as an agent")
         if self.kind == "scripted":
             action = self.scripted_action
-            agent = Agent(random_partner() if action is None else constant_partner(action), jnp.zeros((1, 1)),
-                          (self.which,), description={"method": "scripted"})
-            return dataclasses.replace(agent, source=str(self))
+            return Agent(random_partner() if action is None else constant_partner(action), jnp.zeros((1, 1)),
+                         (self.which,), description={"method": "scripted"}, source=str(self))
         try:
             if self.kind == "vae":
                 agent = vae_agent(load_vae(Path(self.path)), (self.which,), temperature)

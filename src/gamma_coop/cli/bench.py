@@ -129,7 +129,7 @@ def bench_data(layout: str = typer.Option("cramped_room", help="layout"),
     from gamma_coop.benchmarks import data_speed
     agent = member_ids = None
     if population_dir is not None:
-        pop, _ = population(str(population_dir))
+        pop = population(str(population_dir))
         layout = pop.layout
         agent, member_ids = pop.agent("all"), [m.id for m in pop.members]
     game(layout, None)

@@ -97,15 +97,12 @@ def check_preset(preset: str) -> None:
 
 
 def population(spec: str):
-    """(population, member index) of 'DIR' (its best final training member) or 'DIR:MEMBER' (bare or
-    population:...), or of a zoo agent (zoo:LAYOUT/METHOD)."""
+    """The population of 'DIR' (bare or population:...) or of a zoo agent (zoo:LAYOUT/METHOD), or a clear error."""
     from gamma_coop.sources import PartnerSource, SourceError
     try:
-        source = PartnerSource.parse(spec, bare="population")
-        pop = source.population()
+        return PartnerSource.parse(spec, bare="population").population()
     except SourceError as err:
         fail(str(err))
-    return pop, (pop.indices(source.which)[0] if source.which in [m.id for m in pop.members] else pop.best_member())
 
 
 def agent(spec: str):

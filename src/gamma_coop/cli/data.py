@@ -153,7 +153,7 @@ def data_collect(population_dir: Path = typer.Option(..., "--population", help="
     from gamma_coop.populations.dataset import write_population_dataset
     if out.exists() and not force:
         fail(f"{out} exists; pass --force to overwrite it or choose another file")
-    pop, _ = population(str(population_dir))
+    pop = population(str(population_dir))
     start = time.perf_counter()
     trajectories, rows = write_population_dataset(pop, out, episodes, episodes // 4 if heldout_episodes is None
                                                   else heldout_episodes, seed, console=err_console)

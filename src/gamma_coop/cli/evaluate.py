@@ -60,7 +60,7 @@ def eval_crossplay(population_dir: Path = typer.Argument(..., metavar="POPULATIO
     import numpy as np
 
     from gamma_coop.evaluation.crossplay import population_crossplay
-    pop, _ = population(str(population_dir))
+    pop = population(str(population_dir))
     m = len(pop.members)
     with working(f"cross-play of {m} members ({m * m * episodes} episodes)"):
         r = population_crossplay(pop, episodes, seed, out or pop.path)

@@ -75,7 +75,7 @@ def vae_eval(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
     else:
         selected, source = trajectories(data, model.layout, split or None)
     try:
-        r = vae_accuracy(model, selected, source, population(str(bc))[0] if bc else None,
+        r = vae_accuracy(model, selected, source, population(str(bc)) if bc else None,
                          tuple(s for s in samplers.split(",") if s), samples, seed)
     except ValueError as err:
         fail(str(err))
@@ -104,7 +104,7 @@ def vae_play(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"),
     (whether they reach behaviour the members do not: `gamma vae coverage`)."""
     from gamma_coop.evaluation.vae_checks import vae_with_population
     model = vae(vae_dir)
-    pop, _ = population(str(population_dir))
+    pop = population(str(population_dir))
     try:
         r = vae_with_population(model, pop, sampler, episodes, temperature, seed)
     except ValueError as err:
@@ -132,7 +132,7 @@ def vae_coverage(vae_dir: Path = typer.Option(..., "--vae", help="VAE directory"
     than the training population does? k-NN recall / precision, nearest-neighbour distance, likelihood."""
     from gamma_coop.evaluation.coverage import measure_coverage
     model = vae(vae_dir)
-    pop, _ = population(str(population_dir))
+    pop = population(str(population_dir))
     humans = trajectories(human, model.layout)[0] if human else None
     try:
         result = measure_coverage(model, pop, humans, episodes=episodes, seed=seed)
@@ -166,7 +166,7 @@ def vae_latent_plot(vae_dir: Path = typer.Option(..., "--vae", help="VAE directo
     model = vae(vae_dir)
     selected, _ = trajectories(data, model.layout, None)
     humans = {spec: trajectories(spec, model.layout)[0] for spec in human_data.split(",") if spec}
-    pop, _ = population(str(population_dir or selected[0].meta["source"].partition(":")[2]))
+    pop = population(str(population_dir or selected[0].meta["source"].partition(":")[2]))
     try:
         png, groups = latent_picture(model, selected, humans, pop, [(model, s) for s in samplers.split(",") if s],
                                      out, per_source=per_source, seed=seed)

@@ -212,6 +212,6 @@ def figures_stage(plan: Plan, results: dict) -> dict:
 
     config = {"best": best, "seed": best_seed, "partner": partner,
               "inputs": sorted(r["fingerprint"] for r in stages.records.values())}
-    stages.run(StageId("figures"), figures, config, build, resumable=False, derived=True, deps=tuple(stages.ids))
+    stages.run(StageId("figures"), figures, config, build, resumable=False, derived=True, deps=tuple(stages.records))
     return {"latent": str(figures / "latent.png") if "fcp" in vae_dirs else None,
             "gif": str(figures / "best_cooperator.gif"), "gif_caption": f"{best} (seed {best_seed}) with {partner}"}

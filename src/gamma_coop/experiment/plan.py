@@ -63,10 +63,10 @@ def _run_stages(runs: Sequence[tuple[RunConfig, Path]], resume: bool, console: O
         plan.stages.absorb()
         records = plan.stages.records
         results["figures"] = made
-        results["stages"] = {name: r["wall_s"] for name, r in records.items()}
-        results["compile_s"] = {name: r.get("compile_s") for name, r in records.items()}  # when each ran
-        results["cached_stages"] = [name for name, r in records.items() if r["cached"]]
-        results["stage_hosts"] = {name: r.get("host", "?") for name, r in records.items()}
+        results["stages"] = {str(stage): r["wall_s"] for stage, r in records.items()}
+        results["compile_s"] = {str(stage): r.get("compile_s") for stage, r in records.items()}  # when each ran
+        results["cached_stages"] = [str(stage) for stage, r in records.items() if r["cached"]]
+        results["stage_hosts"] = {str(stage): r.get("host", "?") for stage, r in records.items()}
     return documents
 
 
@@ -149,7 +149,7 @@ def collect(plan: Plan) -> dict:
         results["coverage"] = {source: json.loads(path.read_text()) for source, path in plan.coverage.items()}
     for name, spec in methods.items():
         evaluation = json.loads(plan.evaluations[name].read_text())
-        cooperator = str(StageId.of_method("cooperator", name))
+        cooperator = StageId.of_method("cooperator", name)
         results["methods"][name] = {"family": spec.family, "base": spec.base if spec.base in methods else None,
                                     "exploits_proxy": spec.exploits_proxy,
                                     "final": evaluation["final"], "curve": evaluation["curve"],

@@ -64,10 +64,9 @@ class Stages:
         self.out, self.resume, self.console = out, resume, console
         self.executor = executor or LocalExecutor(console)
         self.label = label                    # the layout's name in a grid, shown before each stage
-        self.records: dict[str, dict] = {}
-        self.fingerprints: dict[str, str] = {}
-        self.submitted: dict[str, Path] = {}  # name -> record path, not yet absorbed
-        self.ids: list[StageId] = []          # every stage run or kept, in order
+        self.records: dict[StageId, dict] = {}  # every stage kept or run (once absorbed), in order
+        self.fingerprints: dict[StageId, str] = {}
+        self.submitted: dict[StageId, Path] = {}  # stage -> record path, not yet absorbed
         self.count = 0
 
     def run(self, stage: StageId, path: Path, config: dict, build: Callable[[Path, bool, Console], None],
@@ -75,10 +74,9 @@ class Stages:
         """derived: a cheap product of other stages (the figures), rebuilt when they change instead of refused.
         deps: the stages whose artifacts it reads."""
         name = str(stage)
-        self.ids.append(stage)
         record_path = self._record_path(stage)
         fp = fingerprint(config)
-        self.fingerprints[name] = fp
+        self.fingerprints[stage] = fp
         self.count += 1
         if record_path.exists():
             record = json.loads(record_path.read_text())
@@ -95,7 +93,7 @@ class Stages:
             else:
                 self.console.print(f"[dim]({self.count}) {self.label}{name}: done before ({record['wall_s']:.0f} s), "
                                    f"kept[/]")
-                self.records[name] = {**record, "cached": True}
+                self.records[stage] = {**record, "cached": True}
                 return path
         if path.exists() and derived:
             shutil.rmtree(path)
@@ -103,18 +101,18 @@ class Stages:
             raise PipelineError(f"stage {name}: {path} holds an unfinished run; pass --resume to continue it")
         self.executor.submit(StageTask(f"({self.count}) {self.label}{name}", path, record_path, fp, config, build,
                                        resumable, tuple(self._record_path(d) for d in deps)))
-        self.submitted[name] = record_path
+        self.submitted[stage] = record_path
         return path
 
     def absorb(self) -> None:
         """After the executor's `wait`: the records of the stages run since the last call."""
-        for name, record_path in self.submitted.items():
-            self.records[name] = {**json.loads(record_path.read_text()), "cached": False}
+        for stage, record_path in self.submitted.items():
+            self.records[stage] = {**json.loads(record_path.read_text()), "cached": False}
         self.submitted = {}
 
     def fp(self, stage: StageId) -> str:
         """The fingerprint of a stage submitted before (what a stage that reads it puts in its configuration)."""
-        return self.fingerprints[str(stage)]
+        return self.fingerprints[stage]
 
     def _record_path(self, stage: StageId) -> Path:
         return self.out / "stages" / f"{stage}.json"

@@ -31,6 +31,7 @@ from gamma_coop.overcooked.state import (DISH, EAST, ENCODINGS, EVENTS, FEATURIZ
                                          NORTH, NOTHING, NUM_ACTIONS, ONION, SOUP, SOUTH, STAY, TERRAIN_CHANNELS,
                                          TOMATO, WEST, State, check_actions, traced)
 
+
 class Items(NamedTuple):
     """What lies on the cells and in the hands: the part of the state the interacts change."""
     obj: jax.Array
@@ -273,7 +274,7 @@ class Overcooked:
         in_pot = (state.obj == SOUP) & self._is_pot
         return jnp.sum(in_pot & ((state.tick >= 0) | (state.soup.sum(-1) < L.MAX_INGREDIENTS)))
 
-    def _interact(self, state: State, player: int, interact: jax.Array, items: "Items", needing_dish: jax.Array):
+    def _interact(self, state: State, player: int, interact: jax.Array, items: Items, needing_dish: jax.Array):
         """One player's interact with the cell it faces: (items after it, its rewards and events)."""
         obj, soup, tick, held, held_soup = items
         at = jnp.arange(self.num_cells) == self.cell(state.pos[player] + _direction_vector(state.dir[player]))
