@@ -81,9 +81,9 @@ def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
         assert str(loaded.source) == f"zoo:{entry['name']}"
     with pytest.raises(SourceError, match="does not ship"):
         PartnerSource.parse("zoo:no_such_layout/FCP")
-    from gamma_coop.cli.common import population
-    pop, member = population(f"zoo:{index['entries'][0]['name']}")  # what gamma eval --a / --b take
-    assert pop.members[member].id == index["entries"][0]["member"]
+    from gamma_coop.cli.common import agent
+    played, member = agent(f"zoo:{index['entries'][0]['name']}")  # what gamma eval --a / --b take
+    assert played.identities[member] == index["entries"][0]["member"]
     r = CliRunner().invoke(app, ["zoo", "list"])
     assert r.exit_code == 0 and all(f"zoo:{e['name']}" in r.output for e in index["entries"]), r.output
 
