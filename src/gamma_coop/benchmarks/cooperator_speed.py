@@ -4,7 +4,8 @@ FCP population trains with) and a VAE partner,
 beside the env-only throughput of the same batch (random actions, lossless observations) in the same run, so
 what the networks and the partner's inference cost is visible as a ratio.
 
-`seeds` > 1 times what a Cooperator stage runs: that many seeds vmapped in one program (`rl.loop.train_runs`),
+`seeds` > 1 times what a Cooperator stage runs: that many seeds vmapped in one program and split over the
+process's devices (`rl.loop.train_runs`),
 so steps/s counts every seed's steps and `stage_s` projects a stage of `stage_steps` per seed (compile included;
 the stage's evaluation comes after it, in the evaluation stage). The rollout alone (`Trainer.rollout`, the same
 batch) is timed too, so the share of a call spent in the rollout versus GAE and the SGD epochs is visible.
@@ -33,6 +34,7 @@ class CooperatorRecord:
     num_envs: int
     num_steps: int
     seeds: int                 # vmapped in one program, as a Cooperator stage trains them
+    devices: int               # the seeds are split over (rl.loop.device_split)
     steps_per_s: float         # env steps of every seed together
     compile_s: float
     env_steps_per_s: float     # env alone, same batch (every seed's envs) and rollout length
@@ -82,7 +84,7 @@ def time_cooperator(preset: str, partner: str, layout: str = "cramped_room", num
                     calls: int = 2, seeds: int = 1, stage_steps: int | None = None) -> CooperatorRecord:
     from gamma_coop.overcooked import Overcooked
     from gamma_coop.presets import cooperator_config
-    from gamma_coop.rl.loop import init_runs
+    from gamma_coop.rl.loop import device_split, init_runs, over_devices
     from gamma_coop.rl.ppo import SELF_PLAY, EnvKind, Scenario, make_trainer
     cfg = cooperator_config(preset, layout)
     stage_steps = stage_steps or cfg.total_steps
@@ -94,8 +96,7 @@ def time_cooperator(preset: str, partner: str, layout: str = "cramped_room", num
         p, pparams = _partner(partner, preset, layout, cfg.net)
         trainer = make_trainer(cfg, env, Scenario((EnvKind("cooperator", partner=True),)), p)
     runner = init_runs(trainer, jax.random.split(jax.random.PRNGKey(0), seeds), pparams)
-    over_seeds = dict(in_axes=(0, None, None))
-    train, rollout = jax.jit(jax.vmap(trainer.train, **over_seeds)), jax.jit(jax.vmap(trainer.rollout, **over_seeds))
+    train, rollout = over_devices(trainer.train, seeds), over_devices(trainer.rollout, seeds)
     start = time.perf_counter()
     compiled = train.lower(runner, pparams, None).compile()
     compile_s = time.perf_counter() - start
@@ -104,7 +105,8 @@ def time_cooperator(preset: str, partner: str, layout: str = "cramped_room", num
     steps_per_s = seeds * cfg.steps_per_update / call_s
     env_sps, _ = time_jax_program(_gamma_program(layout, seeds * cfg.num_envs, cfg.num_steps, True, cfg.horizon),
                                   seeds * cfg.num_envs, cfg.num_steps, repeats=3)
-    return CooperatorRecord(preset, partner, cfg.num_envs, cfg.num_steps, seeds, steps_per_s, compile_s, env_sps,
+    devices = device_split(seeds, jax.local_device_count())[0]
+    return CooperatorRecord(preset, partner, cfg.num_envs, cfg.num_steps, seeds, devices, steps_per_s, compile_s, env_sps,
                             rollout_s / call_s, stage_steps, compile_s + seeds * stage_steps / steps_per_s)
 
 

@@ -40,6 +40,22 @@ def compilation_cache_dir(environ) -> Optional[Path]:
     return Path(environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "gamma-coop" / "xla"
 
 
+HOST_DEVICES = "--xla_force_host_platform_device_count"
+
+
+def host_device_flags(environ) -> Optional[str]:
+    """XLA_FLAGS with one XLA:CPU host device per core this process may use (GAMMA_HOST_DEVICES, if set, says how
+    many), so training splits its vmapped runs over them (`rl.loop.over_devices`); None when XLA_FLAGS already sets
+    the count or there is one device to ask for. A GPU's programs are not affected."""
+    flags = environ.get("XLA_FLAGS", "")
+    if HOST_DEVICES in flags:
+        return None
+    devices = environ.get("GAMMA_HOST_DEVICES") or str(len(os.sched_getaffinity(0)))
+    if not devices.isdigit() or int(devices) < 1:
+        raise typer.BadParameter(f"GAMMA_HOST_DEVICES must be a positive whole number, not {devices!r}")
+    return f"{flags} {HOST_DEVICES}={devices}".strip() if int(devices) > 1 else None
+
+
 def _interrupted(signum, frame):
     # Ctrl-C: say what happened and what was kept before the usual exit (checkpoints are written atomically)
     from gamma_coop.cli.common import err_console
@@ -50,13 +66,16 @@ def _interrupted(signum, frame):
 
 
 @app.callback()
-def _keep_compiled_programs(ctx: typer.Context):
-    # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
-    # cache keys on the program, so results are unchanged. Not for benchmarks: they report compile times.
-    # Set in the environment, which JAX reads when first imported: commands that never use JAX do not import it.
+def _set_up_jax(ctx: typer.Context):
+    # Set in the environment, which JAX reads when it first starts its backend: commands that never use JAX do not.
     if ctx.invoked_subcommand in ("run", "grid", "train", "data", "vae"):  # the commands that can resume
         previous = signal.signal(signal.SIGINT, _interrupted)
         ctx.call_on_close(lambda: signal.signal(signal.SIGINT, previous))
+    # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
+    # cache keys on the program, so results are unchanged. Not for benchmarks: they report compile times.
     path = compilation_cache_dir(os.environ)
     if path is not None and ctx.invoked_subcommand != "bench":
         os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)
+    # One host device per core, benchmarks included: `gamma bench cooperator` splits its runs as stages do.
+    if (flags := host_device_flags(os.environ)) is not None:
+        os.environ["XLA_FLAGS"] = flags

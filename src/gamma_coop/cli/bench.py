@@ -180,11 +180,12 @@ def bench_cooperator(layout: str = typer.Option("cramped_room", help="layout"),
             for partner in partner_list:
                 records.append(time_cooperator(preset, partner, layout, envs.get(preset), calls, seeds, stage_steps))
                 update(f"{preset} / {partner}: {records[-1].steps_per_s:,.0f} steps/s")
-    table = Table("network", "partner", "seeds x envs x steps", "training steps/s", "env alone steps/s",
+    table = Table("network", "partner", "seeds x envs x steps", "devices", "training steps/s", "env alone steps/s",
                   "training / env", "rollout share", "compile s", "projected stage",
                   title=f"Cooperator training on {layout} ({backend}; {calls} timed updates each)")
     for r in records:
-        table.add_row(r.net, r.partner, f"{r.seeds} x {r.num_envs} x {r.num_steps}", f"{r.steps_per_s:,.0f}",
+        table.add_row(r.net, r.partner, f"{r.seeds} x {r.num_envs} x {r.num_steps}", str(r.devices),
+                      f"{r.steps_per_s:,.0f}",
                       f"{r.env_steps_per_s:,.0f}", f"{r.ratio:.2g}", f"{r.rollout_share:.0%}", f"{r.compile_s:.1f}",
                       f"{r.stage_s:,.0f} s ({r.seeds} x {r.stage_steps:,} steps)")
     console.print(table)

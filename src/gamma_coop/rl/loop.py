@@ -1,5 +1,5 @@
-"""The driver around a Trainer: vmapped runs, live progress, CSV metrics, parameter snapshots,
-atomic checkpoints after every jitted call, and bit-identical resume."""
+"""The driver around a Trainer: vmapped runs (split over this process's devices when it has several), live
+progress, CSV metrics, parameter snapshots, atomic checkpoints after every jitted call, and bit-identical resume."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from typing import Callable, Optional
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from rich.console import Console
 
 from gamma_coop.artifacts import save_checkpoint
@@ -64,7 +65,7 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
     cfg = trainer.cfg
     run_dir = Path(run_dir)
     kind_names = [k.name for k in trainer.scenario.kinds]
-    train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None, None)))
+    train = over_devices(trainer.train, len(keys))
     run = ResumableRun(run_dir, config, resume=resume, what="training run", counter="call", csv_rows=_csv_rows,
                        scalars=call_scalars)
     runner, history, start_call = run.restore(init_runs(trainer, keys, partner_params))
@@ -94,6 +95,34 @@ def train_runs(trainer: Trainer, keys: jax.Array, run_dir: Path, config: dict, *
     run.close()
     snapshots = sorted(snap_dir.glob("*.npz")) if snapshot_every else []
     return RunResult(runner, history, snapshots, time.perf_counter() - t0, start_call)
+
+
+def device_split(runs: int, devices: int) -> tuple[int, int]:
+    """(devices used, runs padded to a multiple of them) for `runs` runs on `devices` devices: as few runs per device
+    as the devices allow, on as few devices as that takes (5 runs on 2 devices: 2, padded to 6; on 4: 3, to 6)."""
+    per_device = -(-runs // devices)
+    used = -(-runs // per_device)
+    return used, used * per_device
+
+
+def over_devices(fn: Callable, runs: int) -> Callable:
+    """jit(vmap(fn)) over `runs` runs stacked on the first axis of fn's first argument (the others shared), with the
+    runs split over this process's local devices when it has several (`gamma` gives a CPU one host device per core:
+    XLA:CPU keeps 2 cores about 1.5 busy with one program, both with two). The runs are padded to a multiple of the
+    devices used with copies of the last one, whose results are dropped: what each run computes is unchanged, but
+    XLA's vmapped kernels then see other batch sizes, so results can differ from one device's in the last bits
+    (as they do between 3 and 5 runs on one device)."""
+    vmapped = jax.vmap(fn, in_axes=(0, None, None))
+    used, padded = device_split(runs, jax.local_device_count())
+    if used == 1:
+        return jax.jit(vmapped)
+    split = NamedSharding(Mesh(np.array(jax.local_devices()[:used]), ("runs",)), PartitionSpec("runs"))
+
+    def on_devices(runner, *shared):
+        runner = jax.tree.map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], padded - runs, 0)]), runner)
+        out = vmapped(jax.lax.with_sharding_constraint(runner, split), *shared)
+        return jax.tree.map(lambda x: x[:runs], out)
+    return jax.jit(on_devices)
 
 
 def init_runs(trainer: Trainer, keys: jax.Array, partner_params=None):
