@@ -39,14 +39,14 @@ def test_runs_are_split_evenly_over_as_few_devices_as_their_largest_share_needs(
     assert device_split(runs, devices) == split
 
 
-def test_gamma_asks_for_one_host_device_per_core_unless_told():
-    cores = len(os.sched_getaffinity(0))
-    assert host_device_flags({}) == (f"{HOST_DEVICES}={cores}" if cores > 1 else None)
-    assert host_device_flags({"GAMMA_HOST_DEVICES": "3", "XLA_FLAGS": "--xla_a=1"}) == f"--xla_a=1 {HOST_DEVICES}=3"
+def test_gamma_asks_for_the_host_devices_the_environment_names():
+    assert host_device_flags({}) is None  # one device unless asked: the numbers of earlier versions
     assert host_device_flags({"GAMMA_HOST_DEVICES": "1"}) is None
+    assert host_device_flags({"GAMMA_HOST_DEVICES": "3", "XLA_FLAGS": "--xla_a=1"}) == f"--xla_a=1 {HOST_DEVICES}=3"
     assert host_device_flags({"XLA_FLAGS": f"{HOST_DEVICES}=4", "GAMMA_HOST_DEVICES": "2"}) is None
-    with pytest.raises(typer.BadParameter, match="GAMMA_HOST_DEVICES"):
-        host_device_flags({"GAMMA_HOST_DEVICES": "two"})
+    for bad in ("two", "0", "-1"):
+        with pytest.raises(typer.BadParameter, match="GAMMA_HOST_DEVICES"):
+            host_device_flags({"GAMMA_HOST_DEVICES": bad})
 
 
 def test_runs_split_over_two_host_devices_train_what_one_device_trains(tmp_path):

@@ -44,16 +44,15 @@ HOST_DEVICES = "--xla_force_host_platform_device_count"
 
 
 def host_device_flags(environ) -> Optional[str]:
-    """XLA_FLAGS with one XLA:CPU host device per core this process may use (GAMMA_HOST_DEVICES, if set, says how
-    many), so training splits its vmapped runs over them (`rl.loop.over_devices`); None when XLA_FLAGS already sets
-    the count or there is one device to ask for. A GPU's programs are not affected."""
-    flags = environ.get("XLA_FLAGS", "")
-    if HOST_DEVICES in flags:
-        return None
-    devices = environ.get("GAMMA_HOST_DEVICES") or str(len(os.sched_getaffinity(0)))
+    """XLA_FLAGS with the GAMMA_HOST_DEVICES XLA:CPU host devices the environment asks for, over which training splits
+    its vmapped runs (`rl.loop.over_devices`); None when it asks for one (the default) or XLA_FLAGS already sets
+    the count. A GPU's programs are not affected."""
+    flags, devices = environ.get("XLA_FLAGS", ""), environ.get("GAMMA_HOST_DEVICES", "1")
     if not devices.isdigit() or int(devices) < 1:
         raise typer.BadParameter(f"GAMMA_HOST_DEVICES must be a positive whole number, not {devices!r}")
-    return f"{flags} {HOST_DEVICES}={devices}".strip() if int(devices) > 1 else None
+    if HOST_DEVICES in flags or int(devices) == 1:
+        return None
+    return f"{flags} {HOST_DEVICES}={devices}".strip()
 
 
 def _interrupted(signum, frame):
@@ -76,6 +75,6 @@ def _set_up_jax(ctx: typer.Context):
     path = compilation_cache_dir(os.environ)
     if path is not None and ctx.invoked_subcommand != "bench":
         os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)
-    # One host device per core, benchmarks included: `gamma bench cooperator` splits its runs as stages do.
+    # Host devices asked for, benchmarks included: `gamma bench cooperator` splits its runs as stages do.
     if (flags := host_device_flags(os.environ)) is not None:
         os.environ["XLA_FLAGS"] = flags
