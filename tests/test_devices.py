@@ -65,3 +65,14 @@ def test_runs_split_over_two_host_devices_train_what_one_device_trains(tmp_path)
     # The same runs: float reassociation in XLA's kernels (another batch size), not another run's numbers.
     for f in one_params.files:
         np.testing.assert_allclose(two_params[f], one_params[f], rtol=0, atol=1e-6, err_msg=f)  # measured: 6e-8
+
+
+def test_gamma_host_devices_reach_xla_through_the_command(tmp_path):
+    out = tmp_path / "bench.json"
+    env = {**os.environ, "GAMMA_HOST_DEVICES": "2", "JAX_PLATFORMS": "cpu"}
+    env.pop("XLA_FLAGS", None)
+    subprocess.run([sys.executable, "-m", "gamma_coop.cli", "bench", "cooperator", "--presets", "quick", "--partners",
+                    "self-play", "--seeds", "2", "--calls", "1", "--json", str(out)], env=env, check=True,
+                   capture_output=True, timeout=300)
+    [record] = json.loads(out.read_text())
+    assert (record["seeds"], record["devices"]) == (2, 2)
