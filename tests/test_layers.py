@@ -22,7 +22,7 @@ LAYERS = (
     ("gamma_coop.presets", "gamma_coop.sources", "gamma_coop.zoo"),
     ("gamma_coop.cooperator",),
     ("gamma_coop.evaluation",),
-    ("gamma_coop.experiment", "gamma_coop.benchmarks"),
+    ("gamma_coop.experiment", "gamma_coop.benchmarks", "gamma_coop.zoo.build"),
     ("gamma_coop.grid", "gamma_coop.replicate"),
     ("gamma_coop.cli", "gamma_coop.study"),
 )

@@ -2,6 +2,7 @@
 an agent is named, and `gamma zoo list` shows what ships."""
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -12,11 +13,16 @@ from typer.testing import CliRunner
 
 from factories import tiny_population
 from gamma_coop.cli import app
+from gamma_coop.evaluation import cooperators
+from gamma_coop.evaluation.cooperators import evaluate_cooperator
 from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
 from gamma_coop.partners.population import load_population
 from gamma_coop.sources import PartnerSource, SourceError
-from gamma_coop.zoo import (ZooError, as_float16, build_zoo, check_states, half_is_safe, rounding_effect, zoo_index,
-                            zoo_path)
+from gamma_coop.zoo import ZooError, zoo_index, zoo_path
+from gamma_coop.zoo.build import as_float16, build_zoo, check_states, half_is_safe, rounding_effect
+
+
+EPISODES = 2
 
 
 def _grid(tmp_path):
@@ -28,8 +34,12 @@ def _grid(tmp_path):
                                                                       "bc_test": [1.0, 2.0, 3.0]}},
                            "FCP": {"path": str(coop), "final": {"heldout": [0.0, 0.0, 0.0]}}},
                "partner_sources": {"bc_test": {"path": str(proxy), "members": "all"}}}
-    (tmp_path / "grid" / "cramped_room").mkdir(parents=True)
+    (tmp_path / "grid" / "cramped_room" / "stages").mkdir(parents=True)
     (tmp_path / "grid" / "cramped_room" / "results.json").write_text(json.dumps(results))
+    for slug in ("fcp-gamma", "fcp"):  # the run's evaluation: its partners, episodes and seed
+        (tmp_path / "grid" / "cramped_room" / "stages" / f"evaluation-{slug}.json").write_text(json.dumps(
+            {"config": {"episodes": EPISODES, "curve_episodes": EPISODES, "seed": 3,
+                        "evaluators": {"bc_test": [str(proxy), "all"]}}}))
     return tmp_path / "grid", coop, proxy
 
 
@@ -43,14 +53,28 @@ def test_the_critic_is_zeroed_and_the_actions_are_unchanged():
     assert not np.any(np.asarray(values0)) and np.any(np.asarray(values))
 
 
-def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path):
+def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkeypatch):
     grid, coop, proxy = _grid(tmp_path)
+    measured = []  # (agent folder, partners, episodes, seed) of every evaluation, then its result
+
+    def spy(path, partners, **kw):
+        result = evaluate_cooperator(path, partners, **kw)
+        measured.append((Path(path), {k: (Path(a.population.path), a.identities) for k, a in partners.items()}, kw,
+                         result["final"]))
+        return result
+    monkeypatch.setattr(cooperators, "evaluate_cooperator", spy)
     index = build_zoo(grid, tmp_path / "zoo", member="b", command="gamma zoo build --grid grid")
     names = [e["name"] for e in index["entries"]]
-    assert names == ["cramped_room/FCP+GAMMA", "cramped_room/bc_test"]  # FCP is not a zoo method
+    assert names == ["cramped_room/FCP+GAMMA", "cramped_room/FCP", "cramped_room/bc_test"]  # every method, the proxy
     assert index["layouts"] == ["cramped_room"]
     entry = index["entries"][0]
-    assert entry["member"] == "b" and entry["measured"] == {"heldout": 20.0, "bc_test": 2.0}
+    assert entry["member"] == "b" and entry["grid_measured"] == {"heldout": 20.0, "bc_test": 2.0}
+    # measured again: the shipped agent, with the run's evaluation partners, episodes and seed
+    path, partners, kw, final = measured[0]
+    assert path == zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo")
+    assert partners == {"bc_test": (proxy, ("a", "b", "c"))}
+    assert kw == {"episodes": EPISODES, "curve_episodes": EPISODES, "seed": 3}
+    assert entry["measured"] == {"bc_test": round(final["bc_test"][0], 2)}
     copied = load_population(zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo"))
     original = load_population(coop)
     assert [m.id for m in copied.members] == ["b"] and copied.method == "cooperator"

@@ -15,15 +15,22 @@ app = typer.Typer(help="Trained agents shipped with the package: zoo:LAYOUT/METH
 
 @app.command("list")
 def zoo_list():
-    """What ships: each agent with the game it plays and the returns its grid run measured for it."""
+    """What ships, layout by layout: each agent with the returns measured for it."""
     from gamma_coop.zoo import zoo_index
     index = zoo_index()
     if not index["entries"]:
         fail("this installation ships no zoo agents")
     partners = sorted({p for e in index["entries"] for p in e["measured"]}, key=lambda p: (p != "bc_test", p))
-    table = Table("agent", "member", *[f"vs {p}" for p in partners], "size", title="gamma zoo (returns of that "
-                  "seed in its grid run: mean sparse return over the evaluation episodes)")
-    for e in index["entries"]:
+    how = ("measured again with the shipped parameters" if all("grid_measured" in e for e in index["entries"]
+                                                               if e["method"] != "bc_test")
+           else "as its grid run measured that seed")  # a zoo built before agents were measured again
+    table = Table("agent", "member", *[f"vs {p}" for p in partners], "size", title="gamma zoo, by layout (mean "
+                  f"sparse return over its grid run's evaluation episodes, {how})")
+    layout = None
+    for e in sorted(index["entries"], key=lambda e: e["layout"]):  # each layout's entries in the order built
+        if layout is not None and e["layout"] != layout:
+            table.add_section()
+        layout = e["layout"]
         measured = [f"{e['measured'][p]:.1f}" if p in e["measured"] else "-" for p in partners]
         if e["method"] == "bc_test":
             measured[0] = f"(proxy; action accuracy {e['val_accuracy']:.2f})" if "val_accuracy" in e else "(proxy)"
@@ -38,7 +45,8 @@ def zoo_build(grid: Path = typer.Option(..., help="a `gamma grid --out` folder (
                                        callback=WRITABLE_FOLDER),
               member: str = typer.Option("seed0", help="which seed of each Cooperator")):
     """Copy each finished layout's FCP+GAMMA and GAMMA-HA-DFT Cooperators (one seed) and its human proxy."""
-    from gamma_coop.zoo import AGENTS, ZooError, build_zoo
+    from gamma_coop.zoo import AGENTS, ZooError
+    from gamma_coop.zoo.build import build_zoo
     try:
         index = build_zoo(grid, out or AGENTS, member=member, command="gamma zoo " + " ".join(sys.argv[2:]))
     except ZooError as err:

@@ -55,8 +55,9 @@ def evaluate_cooperator(path: Path, evaluators: dict[str, Agent], *, episodes: i
     seeds = len(pop.members)
     final = population_agent(pop, "all")
     snapshots = sorted((Path(path) / "train" / "snapshots").glob("*.npz"))
-    ppo = pop.manifest["config"]["ppo"]
-    steps_per_call = ppo["num_envs"] * ppo["num_steps"] * ppo["updates_per_call"]
+    if snapshots:  # a Cooperator trained here (a zoo agent has none): its curve's steps come from its PPO config
+        ppo = pop.manifest["config"]["ppo"]
+        steps_per_call = ppo["num_envs"] * ppo["num_steps"] * ppo["updates_per_call"]
     curve_key, final_key = jax.random.split(jax.random.PRNGKey(seed))
     curve = {"env_steps": [], **{name: [] for name in evaluators}}
     with track(f"evaluate {path.name}", len(snapshots) + 1, "checkpoints", console=console) as update:
