@@ -72,7 +72,11 @@ def test_concurrent_participants_small_load_beside_a_hostile_client(tmp_path):
     result = run_bench(games=8, horizon=60, tick_ms=150, folder=tmp_path, net=SMALL_NET, hostile=True)
     hostile = result.hostile
     assert hostile["posts"] >= 1 and hostile["posts_cut_off"] == hostile["posts"], hostile
-    assert hostile["sockets_refused"] >= 2 and hostile["sockets_closed"] >= 4, hostile  # 4 sockets a session
+    # The server closes flooding sockets and then refuses the session's reconnects for a while (or beyond its
+    # 4 sockets). How many open before the first flood closes one depends on timing (2 under a loaded CI): every
+    # socket but those open when the flood stopped (at most the session's 4) was closed by the server.
+    assert hostile["sockets_refused"] >= 2 and hostile["sockets_closed"] >= 1, hostile
+    assert hostile["sockets_opened"] - hostile["sockets_closed"] <= 4, hostile
     assert result.complete == 8 and result.lost_steps == 0 and result.steps_recorded == 8 * 60
     assert result.client_errors == 0
     assert abs(result.tick_p50_ms - 150) < 10, result
