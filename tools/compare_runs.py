@@ -28,7 +28,8 @@ def arrays(path: Path) -> dict:
 
 
 def differences(a: Path, b: Path) -> list[str]:
-    found = [f"results.json: {key}" for key, value in measured(a).items() if measured(b)[key] != value]
+    ours, theirs = measured(a), measured(b)
+    found = [f"results.json: {key}" for key, value in ours.items() if theirs[key] != value]
     files = sorted({p.relative_to(a) for p in a.rglob("*.npz") if p.name in ("params.npz", "models.npz")})
     for name in files:
         if not (b / name).exists():

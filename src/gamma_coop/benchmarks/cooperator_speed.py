@@ -106,8 +106,8 @@ def time_cooperator(preset: str, partner: str, layout: str = "cramped_room", num
     env_sps, _ = time_jax_program(_gamma_program(layout, seeds * cfg.num_envs, cfg.num_steps, True, cfg.horizon),
                                   seeds * cfg.num_envs, cfg.num_steps, repeats=3)
     devices = device_split(seeds, jax.local_device_count())[0]
-    return CooperatorRecord(preset, partner, cfg.num_envs, cfg.num_steps, seeds, devices, steps_per_s, compile_s, env_sps,
-                            rollout_s / call_s, stage_steps, compile_s + seeds * stage_steps / steps_per_s)
+    return CooperatorRecord(preset, partner, cfg.num_envs, cfg.num_steps, seeds, devices, steps_per_s, compile_s,
+                            env_sps, rollout_s / call_s, stage_steps, compile_s + seeds * stage_steps / steps_per_s)
 
 
 def _time_calls(compiled, runner, pparams, calls: int) -> float:

@@ -44,7 +44,8 @@ def zoo_build(grid: Path = typer.Option(..., help="a `gamma grid --out` folder (
               out: Path = typer.Option(None, help="zoo folder", show_default="the package's zoo",
                                        callback=WRITABLE_FOLDER),
               member: str = typer.Option("seed0", help="which seed of each Cooperator")):
-    """Copy each finished layout's FCP+GAMMA and GAMMA-HA-DFT Cooperators (one seed) and its human proxy."""
+    """Copy each finished layout's Cooperators (one seed of every method) and its human proxy, and measure each
+    Cooperator again as shipped."""
     from gamma_coop.zoo import AGENTS, ZooError
     from gamma_coop.zoo.build import build_zoo
     try:

@@ -6,8 +6,9 @@ training anything.
     source = "zoo:cramped_room/bc_test"              (an agent of a study config)
 
 Each entry is a one-member population (`gamma_coop.partners.population`) taken from a finished `gamma grid`
-run: seed 0 of each Cooperator the grid trained, or the human proxy (`bc_test`, BC on the 2019 test split). Its critic is zeroed
-(actions never read it; see `nets.policy.without_critic`) and its file compressed, so the zoo stays small.
+run: seed 0 of each Cooperator the grid trained, or the human proxy (`bc_test`, BC on the 2019 test split). Its
+critic is zeroed (actions never read it; see `nets.policy.without_critic`) and its file compressed, so the zoo
+stays small.
 Building one (`zoo.build`, above the evaluation layer: it measures each agent again) is `gamma zoo build`.
 `agents/index.json` lists the entries with the grid's configuration, the command that made the zoo, and each
 Cooperator's returns against its run's evaluation partners, measured again with the parameters as shipped (and the
