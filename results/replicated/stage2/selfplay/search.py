@@ -19,6 +19,8 @@ import matplotlib
 import numpy as np
 from rich.console import Console
 
+import gamma_coop
+
 from gamma_coop.overcooked import Overcooked
 from gamma_coop.populations.selfplay import PopulationJob, snapshot_returns, train_population
 from gamma_coop.presets import selfplay_config
@@ -48,8 +50,10 @@ def run_one(layout: str, budget: int, console: Console) -> dict:
     calls_here = len(result.history) - result.resumed_from
     final, = population.members
     assert np.isclose(final.train_return, returns[:, 0].max()), "the final member is the best evaluated snapshot"
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
+    commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(gamma_coop.__file__).parent, capture_output=True,
+                            text=True).stdout.strip()  # the code that ran (run.sh: the frozen worktree)
     return {"layout": layout, "budget": budget, "seed": SEED, "ppo": cfg.to_dict(), "commit": commit,
+            "package": str(Path(gamma_coop.__file__).parent),
             "final_return": final.train_return, "final_env_steps": final.env_steps, "reached": final.train_return
             >= TARGET, "train_curve": {"env_steps": [row[0]["env_steps"] for row in result.history],
                                        "return": [row[0]["return"] for row in result.history]},
