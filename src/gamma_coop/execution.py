@@ -21,6 +21,7 @@ from typing import Callable, Optional
 
 from rich.console import Console
 
+from gamma_coop import allocator
 from gamma_coop.artifacts import atomic_write_bytes
 
 
@@ -82,7 +83,8 @@ def execute(task: StageTask, console: Console) -> dict:
     wall_s = sum(a["seconds"] for a in earlier) + time.perf_counter() - start
     record = {"fingerprint": task.fingerprint, "path": str(task.path), "wall_s": wall_s,
               "compile_s": compile_seconds() - compiled,  # the last attempt's; in one process at a time
-              "host": socket.gethostname(), "attempts": len(earlier) + 1, "config": task.config}
+              "host": socket.gethostname(), "allocator": allocator.in_use(), "attempts": len(earlier) + 1,
+              "config": task.config}
     atomic_write_bytes(task.record_path, json.dumps(record, indent=1, default=str).encode())
     _attempts_path(task).unlink(missing_ok=True)
     return record

@@ -1,3 +1,3 @@
-from gamma_coop.cli.app import app
+from gamma_coop.cli import main
 
-app()
+main()

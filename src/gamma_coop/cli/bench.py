@@ -16,6 +16,13 @@ from gamma_coop.cli.common import (JSON_OUT, SEED, WRITABLE_FILE, console, err_c
 app = typer.Typer(help="Benchmarks, printed beside their anchors in the same run.", no_args_is_help=True)
 
 
+@app.callback()
+def _allocator_line():
+    # Timings depend on the memory allocator (GAMMA_ALLOCATOR, docs/benchmarks.md); ours and the anchors share it.
+    from gamma_coop.allocator import in_use
+    err_console.print(f"memory allocator: {in_use()}")
+
+
 @app.command("env")
 def benchgame(layouts: str = typer.Option("cramped_room,counter_circuit_o_1order", help="comma-separated"),
               batches: str = typer.Option("1,256,4096", help="comma-separated batch sizes"),

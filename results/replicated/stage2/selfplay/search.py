@@ -112,9 +112,11 @@ def write_summary() -> None:
         ax.axhline(TARGET, color="grey", ls="--", lw=0.8)
         ax.set_title(layout)
         ax.set_xlabel("env steps (M)")
-        ax.set_ylabel("sparse return (line: training episodes; dots: evaluated snapshots)")
+        ax.set_ylabel("sparse return")
         if plan[layout][0]:
             ax.legend(title="budget")
+    fig.suptitle("self-play, seed 100; line: training episodes per call, dots: evaluated snapshots (8 episodes)",
+                 fontsize=10)
     fig.tight_layout()
     fig.savefig(HERE / "curves.png", dpi=110)
     (HERE / "selfplay.md").write_text(
