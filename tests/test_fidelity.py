@@ -115,6 +115,22 @@ def test_the_cpu_preset_is_quick_with_the_papers_population_and_a_recurrent_coop
     assert (population.config["runs"], population.config["heldout"]) == (10, 2)
 
 
+@pytest.mark.parametrize("preset,layout,steps", [("cpu", "forced_coordination", 5_000_000),
+                                                  ("cpu", "counter_circuit_o_1order", 5_000_000),
+                                                  ("cpu", "cramped_room", 1_000_000),
+                                                  ("quick", "forced_coordination", 1_000_000)])
+def test_the_cpu_preset_trains_the_self_play_searchs_budget_where_1m_steps_had_barely_begun(tmp_path, preset,
+                                                                                               layout, steps):
+    # results/replicated/stage2/selfplay/selfplay.md: 5M is the first budget whose final member reached 100 there
+    recorder = _Recorder()
+    submit(RunConfig.for_preset(preset, layout=layout, methods=("FCP",)), Stages(tmp_path, False,
+                                                                                Console(quiet=True), recorder))
+    (population,) = [t for t in recorder.tasks if "population-fcp" in t.label]
+    ppo = population.config["ppo"]
+    assert ppo["total_steps"] == steps and ppo["shaping_horizon"] == round(2 / 3 * steps)
+    assert RunConfig.for_preset(preset, layout=layout, population_steps=300_000).population_steps == 300_000
+
+
 def test_a_partners_evaluation_does_not_depend_on_the_other_partners():
     coop = zoo_path("cramped_room/FCP+GAMMA")
     partners = {name: load_population(zoo_path(spec)).agent("all")

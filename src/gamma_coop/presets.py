@@ -15,7 +15,7 @@ VAE: quick = MLP torso (on the encoding the layout's quick policies read), 128-u
 latent 16, 40 epochs (24 in `gamma run`);
 paper = the appendix's CNN [32, 64, 32] + 3 x 256 + GRU 256, latent 16, 500 epochs, lr 5e-4.
 CPU: quick everywhere except the FCP / MEP / CoMeDi populations (10 runs, 2 of them held out: the paper's 8
-training members) and the Cooperator: the quick MLP with a 64-unit GRU after it, BPTT chunks of 16 steps, 2
+training members; 5M self-play steps per run on the lossless layouts) and the Cooperator: the quick MLP with a 64-unit GRU after it, BPTT chunks of 16 steps, 2
 Cooperator seeds per base seed (the base seed is the unit of replication: results/replicated/PLAN.md).
 Population sizes and `gamma run`'s sizes (datasets, epochs, evaluation episodes) are at the end.
 """
@@ -175,8 +175,17 @@ RUN_SIZES = {
 
 RUN_SIZES["cpu"] = {**RUN_SIZES["quick"], "seeds": 2, "curve_points": 10}
 
+# The `cpu` preset's self-play budget per run on the two layouts where 1M steps had only begun to score: the first
+# candidate of results/replicated/PLAN.md's self-play search whose final member reached a return of 100 (5M: 160 on
+# counter_circuit_o_1order, 200 on forced_coordination; results/replicated/stage2/selfplay/selfplay.md).
+CPU_POPULATION_STEPS = {"counter_circuit_o_1order": 5_000_000, "forced_coordination": 5_000_000}
 
-def run_sizes(preset: str) -> dict:
-    """Every size `gamma run` takes from its preset: Cooperator seeds, populations, datasets, epochs, episodes."""
+
+def run_sizes(preset: str, layout: Optional[str] = None) -> dict:
+    """Every size `gamma run` takes from its preset (on `layout`, where the preset sizes it per layout): Cooperator
+    seeds, populations, datasets, epochs, episodes."""
     check_preset(preset)
-    return {**POPULATION_SIZES[preset], **RUN_SIZES[preset]}
+    sizes = {**POPULATION_SIZES[preset], **RUN_SIZES[preset]}
+    if preset == "cpu" and layout in CPU_POPULATION_STEPS:
+        sizes["population_steps"] = CPU_POPULATION_STEPS[layout]
+    return sizes

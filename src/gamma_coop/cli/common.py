@@ -35,8 +35,9 @@ def _writable(folder_of):
 WRITABLE_FILE = _writable(lambda path: path.parent)    # --out FILE: a new file can be made beside it
 WRITABLE_FOLDER = _writable(lambda path: path)          # --out FOLDER
 LAYOUT = typer.Option("cramped_room", help="layout name or .layout path")
-PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | cpu (quick with the paper's population size and "
-                                    "a recurrent Cooperator, hours) | paper (the paper's networks and sizes)")
+PRESET = typer.Option("quick", help="quick (2-core CPU, minutes) | cpu (quick with the paper's population size, "
+                                    "a recurrent Cooperator and 5M-step self-play on forced_coordination and "
+                                    "counter_circuit_o_1order, hours) | paper (the paper's networks and sizes)")
 SEED = typer.Option(0, help="random seed")
 RESUME = typer.Option(False, "--resume", help="continue the run in --out from its last checkpoint")
 MAX_STEPS = 10 ** 11  # env steps: beyond this a typo (the paper's longest run is 1e8)

@@ -50,7 +50,7 @@ class RunConfig:
 
     @classmethod
     def for_preset(cls, preset: str, **overrides) -> "RunConfig":
-        sizes = run_sizes(preset)
+        sizes = run_sizes(preset, overrides.get("layout") or cls.layout)
         sizes.update({k: v for k, v in overrides.items() if v is not None})
         cfg = cls(preset=preset, **sizes)
         unknown = [m for m in cfg.methods if m not in METHODS]
