@@ -14,12 +14,12 @@ FOUND = {"tcmalloc_minimal": "/usr/lib/libtcmalloc_minimal.so.4"}.get
 
 
 def test_tcmalloc_is_preloaded_by_default_where_installed():
-    env = restart_environment({"PATH": "/bin"}, FOUND)
+    env = restart_environment({"PATH": "/bin"}, FOUND, platform="linux")
     assert env == {"PATH": "/bin", "LD_PRELOAD": "/usr/lib/libtcmalloc_minimal.so.4", RESTARTED: "1"}
 
 
 def test_a_preload_already_set_is_kept_after_the_allocator():
-    env = restart_environment({"LD_PRELOAD": "/opt/libother.so"}, FOUND)
+    env = restart_environment({"LD_PRELOAD": "/opt/libother.so"}, FOUND, platform="linux")
     assert env["LD_PRELOAD"] == "/usr/lib/libtcmalloc_minimal.so.4 /opt/libother.so"
 
 
@@ -30,16 +30,17 @@ def test_a_preload_already_set_is_kept_after_the_allocator():
     {"LD_PRELOAD": "/usr/lib/x86_64-linux-gnu/libjemalloc.so.2"},    # the user's own allocator wins
 ])
 def test_no_restart(environ):
-    assert restart_environment(environ, FOUND) is None
+    assert restart_environment(environ, FOUND, platform="linux") is None
 
 
-def test_no_restart_when_tcmalloc_is_not_installed():
+def test_no_restart_when_tcmalloc_is_not_installed_or_not_on_linux():
     assert restart_environment({}, lambda name: None) is None
+    assert restart_environment({}, FOUND, platform="darwin") is None
 
 
 def test_an_unknown_allocator_is_one_clear_error():
     with pytest.raises(ValueError, match="GAMMA_ALLOCATOR must be one of tcmalloc, system, not 'jemalloc'"):
-        restart_environment({"GAMMA_ALLOCATOR": "jemalloc"}, FOUND)
+        restart_environment({"GAMMA_ALLOCATOR": "jemalloc"}, FOUND, platform="linux")
 
 
 def test_in_use_reads_the_mapped_libraries():

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import ctypes.util
 import os
+import sys
 from pathlib import Path
 from typing import Callable, Mapping, Optional
 
@@ -31,13 +32,14 @@ def choice(environ: Mapping[str, str]) -> str:
 
 
 def restart_environment(environ: Mapping[str, str],
-                        find: Callable[[str], Optional[str]] = ctypes.util.find_library) -> Optional[dict]:
+                        find: Callable[[str], Optional[str]] = ctypes.util.find_library,
+                        platform: str = sys.platform) -> Optional[dict]:
     """The environment to start the process again with, its LD_PRELOAD naming the chosen allocator; None when the
-    process should go on as it is: glibc's allocator chosen, the library not installed, an allocator already
-    preloaded, or this process being that restart."""
+    process should go on as it is: glibc's allocator chosen, not Linux (LD_PRELOAD is the Linux loader's), the
+    library not installed, an allocator already preloaded, or this process being that restart."""
     name = choice(environ)
     preload = environ.get("LD_PRELOAD", "")
-    if name == "system" or RESTARTED in environ or any(known in preload for known in KNOWN):
+    if name == "system" or platform != "linux" or RESTARTED in environ or any(k in preload for k in KNOWN):
         return None
     library = next((found for lib in LIBRARIES[name] if (found := find(lib))), None)
     if library is None:
