@@ -52,12 +52,12 @@ def test_in_use_reads_the_mapped_libraries():
 def test_the_command_restarts_only_for_a_command(monkeypatch):
     from gamma_coop import cli
     calls = []
-    monkeypatch.setattr(allocator, "restart_with_allocator", lambda argv, exe: calls.append(argv))
+    monkeypatch.setattr(allocator, "restart_with_allocator", lambda argv, exe, program: calls.append((argv, program)))
     monkeypatch.setattr(cli, "app", lambda prog_name: None)
-    for argv in (["gamma", "--help"], ["gamma", "layouts"]):
+    for argv in (["/venv/bin/gamma", "--help"], ["/venv/bin/gamma", "layouts"]):
         monkeypatch.setattr(sys, "argv", argv)
         cli.main()
-    assert calls == [["layouts"]]
+    assert calls == [(["layouts"], "/venv/bin/gamma")]  # restarted as the script that started it
 
 
 @pytest.mark.skipif(restart_environment({}) is None, reason="tcmalloc is not installed here")
@@ -70,3 +70,16 @@ def test_the_restarted_process_runs_under_tcmalloc():
     plain = subprocess.run([sys.executable, "-m", "gamma_coop.allocator"], env=env, capture_output=True, text=True,
                            timeout=60)
     assert plain.stdout.strip() == "system"
+
+
+@pytest.mark.skipif(restart_environment({}) is None, reason="tcmalloc is not installed here")
+def test_the_restart_keeps_the_command_line_of_the_script_that_started_it(tmp_path):
+    # `gamma run ...` restarted is still `.../gamma run ...` to ps and pkill, not `python -m gamma_coop.cli run`
+    script = tmp_path / "gamma"
+    script.write_text(f"#!{sys.executable}\nimport sys\nfrom gamma_coop.allocator import in_use, restart_with_allocator\n"
+                      "restart_with_allocator(sys.argv[1:], sys.executable, program=sys.argv[0])\n"
+                      "print(in_use(), open('/proc/self/cmdline').read().split('\\0')[1:3])\n")
+    script.chmod(0o755)
+    env = {k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", RESTARTED, "GAMMA_ALLOCATOR")}
+    out = subprocess.run([str(script), "--help"], env=env, capture_output=True, text=True, timeout=60)
+    assert out.stdout.split(None, 1) == ["tcmalloc", f"{[str(script), '--help']}\n"], out.stdout + out.stderr

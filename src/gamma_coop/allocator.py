@@ -57,12 +57,16 @@ def in_use(maps: Optional[str] = None) -> str:
 
 
 def restart_with_allocator(argv: list[str], executable: str, environ: Mapping[str, str] = os.environ,
-                           module: str = "gamma_coop.cli") -> None:
-    """Replace this process by `executable -m MODULE ARGV...` under the chosen allocator, when
-    `restart_environment` asks for it; otherwise return."""
+                           module: str = "gamma_coop.cli", program: Optional[str] = None) -> None:
+    """Replace this process, under the chosen allocator when `restart_environment` asks for it (otherwise return),
+    by `program ARGV...` when `program` (the console script that started it) can be run, so the process keeps its
+    command line (`pgrep -f "gamma run"` still finds it); else by `executable -m MODULE ARGV...`."""
     env = restart_environment(environ)
-    if env is not None:
-        os.execve(executable, [executable, "-m", module, *argv], env)
+    if env is None:
+        return
+    if program is not None and os.path.isfile(program) and os.access(program, os.X_OK):
+        os.execve(program, [program, *argv], env)
+    os.execve(executable, [executable, "-m", module, *argv], env)
 
 
 if __name__ == "__main__":  # `python -m gamma_coop.allocator`: the allocator this process got

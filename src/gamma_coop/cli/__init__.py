@@ -13,7 +13,7 @@ def main() -> None:
     argv = sys.argv[1:]
     if argv and not argv[0].startswith("-"):  # a command, not `gamma --help`
         try:
-            restart_with_allocator(argv, sys.executable)
+            restart_with_allocator(argv, sys.executable, program=sys.argv[0])
         except ValueError as e:
             sys.exit(f"error: {e}")
     app(prog_name="gamma")
