@@ -4,9 +4,12 @@ counts up to that checkpoint, so a grid resumed across sessions reports what eac
 import json
 import os
 
+import jax
+import jax.numpy as jnp
 import pytest
 from rich.console import Console
 
+from gamma_coop import execution
 from gamma_coop.execution import StageTask, execute
 
 CONSOLE = Console(stderr=True, quiet=True)
@@ -52,3 +55,30 @@ def test_a_stage_that_starts_over_counts_only_the_attempt_that_finished(tmp_path
     record = execute(_stage(tmp_path, _finish, resumable=False), CONSOLE)
     assert (tmp_path / "artifact" / "done").read_text() == "False"
     assert record["attempts"] == 1 and record["wall_s"] < 10.0
+
+
+@pytest.mark.parametrize("maps,released", [(40_000, True), (1_000, False)])
+def test_a_stage_drops_its_compiled_programs_when_the_process_runs_short_of_memory_maps(tmp_path, monkeypatch,
+                                                                                       maps, released):
+    # a long grid's process kept every program, until mmap ran out of maps (vm.max_map_count) in its third layout
+    monkeypatch.setattr(execution, "memory_maps", lambda: (maps, 65_530))
+    double = jax.jit(lambda x: 2 * x)
+
+    def build(path, resume, console):
+        path.mkdir()
+        assert double(jnp.ones(3)).sum() == 6 and double._cache_size() == 1
+
+    execute(_stage(tmp_path, build), CONSOLE)
+    assert double._cache_size() == (0 if released else 1)
+    with pytest.raises(Interrupted):  # an interrupted stage too
+        execute(_stage(tmp_path / "again", lambda path, resume, console: (double(jnp.ones(2)), _raise())), CONSOLE)
+    assert double._cache_size() == (0 if released else 2)
+
+
+def test_memory_maps_reads_this_process():
+    used, limit = execution.memory_maps()
+    assert 0 < used < limit or (used, limit) == (0, 1)
+
+
+def _raise():
+    raise Interrupted

@@ -49,6 +49,32 @@ def compile_seconds() -> float:
     return _compile_s
 
 
+def memory_maps() -> tuple[int, int]:
+    """(memory regions this process has mapped, the most the kernel allows it: vm.max_map_count); (0, 1) where
+    /proc does not tell."""
+    try:
+        with open("/proc/self/maps") as maps, open("/proc/sys/vm/max_map_count") as limit:
+            return sum(1 for _ in maps), int(limit.read())
+    except OSError:
+        return 0, 1
+
+
+def release_programs_if_crowded(share: float = 0.5) -> bool:
+    """Drop JAX's compiled programs when this process has used `share` of its memory maps; True if it did.
+
+    Every compiled XLA:CPU program keeps its code in mapped sections of its own, so a process that runs many
+    stages (a local grid, a Ray worker) maps more with each one until mmap fails: a six-layout grid died in its
+    third layout at 65,530 maps ("LLVM ERROR: Unable to allocate section memory"). A later stage that needs a
+    dropped program gets it again from XLA's persistent cache; short runs never get here and compile nothing twice.
+    """
+    used, limit = memory_maps()
+    if used <= share * limit:
+        return False
+    import jax
+    jax.clear_caches()
+    return True
+
+
 class StageFailed(Exception):
     """A stage raised an error of its own (bad configuration, bad data): the run stops with its message."""
 
@@ -79,7 +105,10 @@ def execute(task: StageTask, console: Console) -> dict:
             task.path.unlink()
     earlier = _earlier_attempts(task, resume)
     start, compiled = time.perf_counter(), compile_seconds()
-    task.build(task.path, resume, console)
+    try:
+        task.build(task.path, resume, console)
+    finally:
+        release_programs_if_crowded()
     wall_s = sum(a["seconds"] for a in earlier) + time.perf_counter() - start
     record = {"fingerprint": task.fingerprint, "path": str(task.path), "wall_s": wall_s,
               "compile_s": compile_seconds() - compiled,  # the last attempt's; in one process at a time
