@@ -15,8 +15,9 @@ VAE: quick = MLP torso (on the encoding the layout's quick policies read), 128-u
 latent 16, 40 epochs (24 in `gamma run`);
 paper = the appendix's CNN [32, 64, 32] + 3 x 256 + GRU 256, latent 16, 500 epochs, lr 5e-4.
 CPU: quick everywhere except the FCP / MEP / CoMeDi populations (10 runs, 2 of them held out: the paper's 8
-training members; 5M self-play steps per run on the lossless layouts) and the Cooperator: the quick MLP with a 64-unit GRU after it, BPTT chunks of 16 steps, 2
-Cooperator seeds per base seed (the base seed is the unit of replication: results/replicated/PLAN.md).
+training members; 5M self-play steps per run on the lossless layouts) and the Cooperator: the quick MLP with a
+64-unit GRU after it, BPTT chunks of 16 steps, 2 Cooperator seeds per base seed (the base seed is the unit of
+replication: results/replicated/PLAN.md).
 Population sizes and `gamma run`'s sizes (datasets, epochs, evaluation episodes) are at the end.
 """
 

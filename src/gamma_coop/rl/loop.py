@@ -108,10 +108,10 @@ def device_split(runs: int, devices: int) -> tuple[int, int]:
 def over_devices(fn: Callable, runs: int) -> Callable:
     """jit(vmap(fn)) over `runs` runs stacked on the first axis of fn's first argument (the others shared), with the
     runs split over this process's local devices when it has several (`GAMMA_HOST_DEVICES=N gamma ...` gives XLA:CPU
-    N host devices: one program keeps 2 cores about 1.5 busy, two keep both busy). The runs are padded to a multiple of the
-    devices used with copies of the last one, whose results are dropped: what each run computes is unchanged, but
-    XLA's vmapped kernels then see other batch sizes, so results can differ from one device's in the last bits
-    (as they do between 3 and 5 runs on one device)."""
+    N host devices: one program keeps 2 cores about 1.5 busy, two keep both busy). The runs are padded to a multiple
+    of the devices used with copies of the last one, whose results are dropped: what each run computes is
+    unchanged, but XLA's vmapped kernels then see other batch sizes, so results can differ from one device's in
+    the last bits (as they do between 3 and 5 runs on one device)."""
     vmapped = jax.vmap(fn, in_axes=(0, None, None))
     used, padded = device_split(runs, jax.local_device_count())
     if used == 1:

@@ -44,7 +44,8 @@ def run_one(layout: str, budget: int, console: Console) -> dict:
     cfg = selfplay_config("cpu", layout, budget)
     job = PopulationJob("selfplay", layout, cfg, seed=SEED, runs=1)
     population, result = train_population(job, OUT / f"{layout}-{budget}", resume=True, console=console)
-    trainer, env = make_trainer(cfg, Overcooked(layout, horizon=cfg.horizon)), Overcooked(layout, horizon=cfg.horizon)
+    env = Overcooked(layout, horizon=cfg.horizon)
+    trainer = make_trainer(cfg, env)
     returns, _ = snapshot_returns(env, trainer, result, jax.random.PRNGKey(SEED + 7919))  # select_checkpoints' key
     steps_per_call = cfg.steps_per_update * cfg.updates_per_call
     calls_here = len(result.history) - result.resumed_from
@@ -76,7 +77,8 @@ def decisions() -> tuple[dict, list[str]]:
     a line saying why."""
     plan, lines = {}, []
     for layout in LAYOUTS:
-        records = [json.loads(record_path(layout, b).read_text()) for b in candidates() if record_path(layout, b).exists()]
+        paths = [record_path(layout, b) for b in candidates()]
+        records = [json.loads(path.read_text()) for path in paths if path.exists()]
         reached = [r for r in records if r["reached"]]
         rates = [r["steps_per_s"] for r in records if r["steps_per_s"]]
         nxt = records[-1]["budget"] * FACTOR if records else FIRST_BUDGET
