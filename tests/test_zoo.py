@@ -12,35 +12,37 @@ import pytest
 from typer.testing import CliRunner
 
 from factories import tiny_population
+from gamma_coop.artifacts import method_slug
 from gamma_coop.cli import app
 from gamma_coop.evaluation import cooperators
 from gamma_coop.evaluation.cooperators import evaluate_cooperator
 from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
 from gamma_coop.partners.population import load_population
 from gamma_coop.sources import PartnerSource, SourceError
-from gamma_coop.zoo import ZooError, zoo_index, zoo_path
+from gamma_coop.zoo import ZooError, zoo_builds, zoo_index, zoo_path
 from gamma_coop.zoo.build import as_float16, build_zoo, check_states, half_is_safe, rounding_effect
 
 
 EPISODES = 2
 
 
-def _grid(tmp_path):
+def _grid(tmp_path, layout="cramped_room", methods=("FCP+GAMMA", "FCP"), grid="grid"):
     """A grid folder as `gamma grid` leaves it, with one layout's results (members a, b, c of a tiny population)."""
-    coop, proxy = tiny_population(tmp_path / "coop", method="cooperator"), tiny_population(tmp_path / "bc", "bc")
+    coop = tiny_population(tmp_path / "pops" / grid / layout / "coop", method="cooperator", layout=layout)
+    proxy = tiny_population(tmp_path / "pops" / grid / layout / "bc", "bc", layout=layout)
     (coop / "evaluation.json").write_text(json.dumps({"members": ["a", "b", "c"]}))
-    results = {"layout": "cramped_room", "preset": "quick", "seeds": 3,
-               "methods": {"FCP+GAMMA": {"path": str(coop), "final": {"heldout": [10.0, 20.0, 30.0],
-                                                                      "bc_test": [1.0, 2.0, 3.0]}},
-                           "FCP": {"path": str(coop), "final": {"heldout": [0.0, 0.0, 0.0]}}},
+    finals = {"FCP+GAMMA": {"heldout": [10.0, 20.0, 30.0], "bc_test": [1.0, 2.0, 3.0]},
+              "FCP": {"heldout": [0.0, 0.0, 0.0]}, "MEP": {"heldout": [5.0, 5.0, 5.0]}}
+    results = {"layout": layout, "preset": "quick", "seeds": 3,
+               "methods": {method: {"path": str(coop), "final": finals[method]} for method in methods},
                "partner_sources": {"bc_test": {"path": str(proxy), "members": "all"}}}
-    (tmp_path / "grid" / "cramped_room" / "stages").mkdir(parents=True)
-    (tmp_path / "grid" / "cramped_room" / "results.json").write_text(json.dumps(results))
-    for slug in ("fcp-gamma", "fcp"):  # the run's evaluation: its partners, episodes and seed
-        (tmp_path / "grid" / "cramped_room" / "stages" / f"evaluation-{slug}.json").write_text(json.dumps(
+    (tmp_path / grid / layout / "stages").mkdir(parents=True)
+    (tmp_path / grid / layout / "results.json").write_text(json.dumps(results))
+    for method in methods:  # the run's evaluation: its partners, episodes and seed
+        (tmp_path / grid / layout / "stages" / f"evaluation-{method_slug(method)}.json").write_text(json.dumps(
             {"config": {"episodes": EPISODES, "curve_episodes": EPISODES, "seed": 3,
                         "evaluators": {"bc_test": [str(proxy), "all"]}}}))
-    return tmp_path / "grid", coop, proxy
+    return tmp_path / grid, coop, proxy
 
 
 def test_the_critic_is_zeroed_and_the_actions_are_unchanged():
@@ -55,11 +57,12 @@ def test_the_critic_is_zeroed_and_the_actions_are_unchanged():
 
 def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkeypatch):
     grid, coop, proxy = _grid(tmp_path)
-    measured = []  # (agent folder, partners, episodes, seed) of every evaluation, then its result
+    measured = []  # (agent folder's files, partners, episodes, seed) of every evaluation, then its result
 
     def spy(path, partners, **kw):
         result = evaluate_cooperator(path, partners, **kw)
-        measured.append((Path(path), {k: (Path(a.population.path), a.identities) for k, a in partners.items()}, kw,
+        files = {f.name: f.read_bytes() for f in Path(path).iterdir()}
+        measured.append((files, {k: (Path(a.population.path), a.identities) for k, a in partners.items()}, kw,
                          result["final"]))
         return result
     monkeypatch.setattr(cooperators, "evaluate_cooperator", spy)
@@ -70,8 +73,8 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkey
     entry = index["entries"][0]
     assert entry["member"] == "b" and entry["grid_measured"] == {"heldout": 20.0, "bc_test": 2.0}
     # measured again: the shipped agent, with the run's evaluation partners, episodes and seed
-    path, partners, kw, final = measured[0]
-    assert path == zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo")
+    files, partners, kw, final = measured[0]
+    assert files == {f.name: f.read_bytes() for f in zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo").iterdir()}
     assert partners == {"bc_test": (proxy, ("a", "b", "c"))}
     assert kw == {"episodes": EPISODES, "curve_episodes": EPISODES, "seed": 3}
     assert entry["measured"] == {"bc_test": round(final["bc_test"][0], 2)}
@@ -87,13 +90,41 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkey
         np.testing.assert_array_equal(got[0], np.asarray(want[1], np.float16).astype(np.float32))  # member b's actor
     assert copied.manifest["zoo"]["from"] == str(coop)
     assert [m.id for m in load_population(zoo_path("cramped_room/bc_test", tmp_path / "zoo")).members] == ["a"]
-    assert zoo_index(tmp_path / "zoo")["command"] == "gamma zoo build --grid grid"
+    assert zoo_index(tmp_path / "zoo")["builds"][0]["command"] == "gamma zoo build --grid grid"
     with pytest.raises(ZooError, match="'cramped_room/MEP' does not ship; the zoo has cramped_room/FCP"):
         zoo_path("cramped_room/MEP", tmp_path / "zoo")
     with pytest.raises(ZooError, match="no member 'z'"):
         build_zoo(grid, tmp_path / "zoo2", member="z")
     with pytest.raises(ZooError, match="no LAYOUT/results.json"):
         build_zoo(tmp_path / "coop", tmp_path / "zoo3")
+
+
+def test_a_zoo_grows_layout_by_layout(tmp_path):
+    """A build replaces the layouts it takes, whole (no agent of the earlier build stays), and keeps the others
+    with their build record."""
+    zoo = tmp_path / "zoo"
+    first, _, _ = _grid(tmp_path, "cramped_room", methods=("FCP+GAMMA", "FCP"), grid="first")
+    build_zoo(first, zoo, member="b", command="first build")
+    second, _, _ = _grid(tmp_path, "coordination_ring", methods=("FCP",), grid="second")
+    _grid(tmp_path, "cramped_room", methods=("MEP",), grid="second")
+    index = build_zoo(second, zoo, member="b", command="second build", layouts=["coordination_ring"])
+    assert index["layouts"] == ["coordination_ring", "cramped_room"]
+    assert [(b["command"], b["layouts"]) for b in index["builds"]] == [("first build", ["cramped_room"]),
+                                                                      ("second build", ["coordination_ring"])]
+    assert {e["name"] for e in index["entries"]} == {"cramped_room/FCP+GAMMA", "cramped_room/FCP",
+                                                      "cramped_room/bc_test", "coordination_ring/FCP",
+                                                      "coordination_ring/bc_test"}
+    for entry in index["entries"]:
+        assert load_population(zoo_path(entry["name"], zoo)).layout == entry["layout"]
+    # cramped_room again, from the second grid, which trained only MEP there
+    index = build_zoo(second, zoo, member="b", command="third build", layouts=["cramped_room"])
+    assert [(b["command"], b["layouts"]) for b in index["builds"]] == [("second build", ["coordination_ring"]),
+                                                                      ("third build", ["cramped_room"])]
+    assert sorted(path.name for path in (zoo / "cramped_room").iterdir()) == ["bc_test", "mep"]
+    assert sorted(p.name for p in zoo.iterdir()) == ["coordination_ring", "cramped_room", "index.json"]
+    with pytest.raises(ZooError, match="no finished grid run for forced_coordination"):
+        build_zoo(second, zoo, layouts=["forced_coordination"])
+    assert zoo_index(zoo) == index  # a refused build leaves the zoo as it was
 
 
 def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
@@ -110,6 +141,7 @@ def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
     assert played.identities[member] == index["entries"][0]["member"]
     r = CliRunner().invoke(app, ["zoo", "list"])
     assert r.exit_code == 0 and all(f"zoo:{e['name']}" in r.output for e in index["entries"]), r.output
+    assert all(build["code_version"] in r.output for build in zoo_builds(index))  # what made each layout's agents
 
 
 def test_float16_storage_changes_no_action_of_the_shipped_agents_on_states_of_every_layout():

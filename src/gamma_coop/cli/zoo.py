@@ -16,7 +16,7 @@ app = typer.Typer(help="Trained agents shipped with the package: zoo:LAYOUT/METH
 @app.command("list")
 def zoo_list():
     """What ships, layout by layout: each agent with the returns measured for it."""
-    from gamma_coop.zoo import zoo_index
+    from gamma_coop.zoo import zoo_builds, zoo_index
     index = zoo_index()
     if not index["entries"]:
         fail("this installation ships no zoo agents")
@@ -36,21 +36,27 @@ def zoo_list():
             measured[0] = f"(proxy; action accuracy {e['val_accuracy']:.2f})" if "val_accuracy" in e else "(proxy)"
         table.add_row(f"zoo:{e['name']}", e["member"], *measured, f"{e['bytes'] / 1024:.0f} KB")
     console.print(table)
-    console.print(f"made by: {index['command']} (code {index['code_version']}, {index['created']})")
+    for build in zoo_builds(index):
+        console.print(f"{', '.join(build['layouts'])}: made by {build['command']} (code {build['code_version']}, "
+                      f"{build['created']})")
 
 
 @app.command("build")
 def zoo_build(grid: Path = typer.Option(..., help="a `gamma grid --out` folder (its finished layouts are taken)"),
               out: Path = typer.Option(None, help="zoo folder", show_default="the package's zoo",
                                        callback=WRITABLE_FOLDER),
-              member: str = typer.Option("seed0", help="which seed of each Cooperator")):
+              member: str = typer.Option("seed0", help="which seed of each Cooperator"),
+              layouts: str = typer.Option("", help="comma-separated finished layouts to take",
+                                          show_default="every finished layout")):
     """Copy each finished layout's Cooperators (one seed of every method) and its human proxy, and measure each
-    Cooperator again as shipped."""
+    Cooperator again as shipped. The zoo's other layouts keep their agents: it can grow layout by layout."""
     from gamma_coop.zoo import AGENTS, ZooError
     from gamma_coop.zoo.build import build_zoo
     try:
-        index = build_zoo(grid, out or AGENTS, member=member, command="gamma zoo " + " ".join(sys.argv[2:]))
+        index = build_zoo(grid, out or AGENTS, member=member, command="gamma zoo " + " ".join(sys.argv[2:]),
+                          layouts=[name for name in layouts.split(",") if name] or None)
     except ZooError as err:
         fail(str(err))
     total = sum(e["bytes"] for e in index["entries"])
-    console.print(f"{len(index['entries'])} agents, {total / 1024:.0f} KB, in {out or AGENTS}")
+    console.print(f"{len(index['entries'])} agents on {len(index['layouts'])} layouts ({', '.join(index['layouts'])}), "
+                  f"{total / 1024:.0f} KB, in {out or AGENTS}; built now: {', '.join(index['builds'][-1]['layouts'])}")

@@ -10,9 +10,10 @@ run: seed 0 of each Cooperator the grid trained, or the human proxy (`bc_test`, 
 critic is zeroed (actions never read it; see `nets.policy.without_critic`) and its file compressed, so the zoo
 stays small.
 Building one (`zoo.build`, above the evaluation layer: it measures each agent again) is `gamma zoo build`.
-`agents/index.json` lists the entries with the grid's configuration, the command that made the zoo, and each
-Cooperator's returns against its run's evaluation partners, measured again with the parameters as shipped (and the
-grid's own figures for that seed beside them).
+`agents/index.json` lists the entries, each Cooperator's returns against its run's evaluation partners measured
+again with the parameters as shipped (and the grid's own figures for that seed beside them), and the builds that
+made them: per build its layouts, the grid's configuration, the command and the code version. A build replaces
+the layouts it takes and keeps the others, so the zoo can grow layout by layout.
 """
 
 from __future__ import annotations
@@ -32,6 +33,15 @@ class ZooError(ValueError):
 def zoo_index(root: Path = AGENTS) -> dict:
     path = Path(root) / INDEX
     return json.loads(path.read_text()) if path.exists() else {"entries": []}
+
+
+def zoo_builds(index: dict) -> list[dict]:
+    """The builds an index was made by, each with the layouts it holds (grid, command, code version, date). An
+    index from before layout-by-layout builds names one build at its top level."""
+    if "builds" in index:
+        return index["builds"]
+    keys = ("grid", "layouts", "grid_config", "command", "code_version", "created")
+    return [{key: index.get(key) for key in keys}] if index.get("entries") else []
 
 
 def zoo_path(name: str, root: Path = AGENTS) -> Path:

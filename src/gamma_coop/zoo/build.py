@@ -5,6 +5,7 @@ again with its shipped parameters."""
 from __future__ import annotations
 
 import json
+import shutil
 import time
 from pathlib import Path
 from typing import Optional, Sequence
@@ -17,7 +18,7 @@ from gamma_coop.artifacts import atomic_write_bytes, code_version, method_slug
 from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
 from gamma_coop.overcooked import NUM_ACTIONS, Overcooked, observe
 from gamma_coop.partners.population import load_population, save_population
-from gamma_coop.zoo import AGENTS, INDEX, PROXY, ZooError
+from gamma_coop.zoo import AGENTS, INDEX, PROXY, ZooError, zoo_builds, zoo_index
 
 _POPULATION_KEYS = {"format", "method", "layout", "dynamics", "horizon", "net", "members", "config",
                     "code_version", "created", "stored_as"}
@@ -29,32 +30,49 @@ CHECK_ENVS, CHECK_STEPS = 16, 25  # the check states: random play from random st
 
 
 def build_zoo(grid: Path, out: Path = AGENTS, methods: Optional[Sequence[str]] = None, member: str = "seed0",
-              command: str = "") -> dict:
+              command: str = "", layouts: Optional[Sequence[str]] = None) -> dict:
     """Copy from a finished grid (GRID/LAYOUT/results.json) each layout's Cooperators of `methods` (default: every
     method it trained; their `member`) and its human proxy into `out`, and write the index. Each Cooperator's
     returns are measured again with the parameters as shipped (float16 where that is safe), against the
     evaluation partners of its grid run, with that run's episodes and seed; the grid's own figure for that seed
-    stays beside them (`grid_measured`). Returns the index."""
-    layouts = sorted(Path(grid).glob("*/results.json"))
-    if not layouts:
+    stays beside them (`grid_measured`). `layouts`: only these finished layouts (default: every one). Layouts
+    already in `out` that this build does not take keep their agents and their build record, so a zoo can be
+    built layout by layout from grids that ran on different days or machines. Returns the index."""
+    finished = {path.parent.name: path for path in sorted(Path(grid).glob("*/results.json"))}
+    if not finished:
         raise ZooError(f"{grid}: no LAYOUT/results.json; build the zoo from a finished `gamma grid --out` folder")
+    if unknown := [layout for layout in (layouts or []) if layout not in finished]:
+        raise ZooError(f"{grid}: no finished grid run for {', '.join(unknown)} (finished: {', '.join(finished)})")
+    taken = sorted(layouts or finished)
+    staging = Path(out) / ".building"  # the new layouts' agents, moved in only when all are built and measured
+    shutil.rmtree(staging, ignore_errors=True)
     entries = []
-    for results_path in layouts:
-        results = json.loads(results_path.read_text())
-        layout = results["layout"]
+    for layout in taken:
+        results = json.loads(finished[layout].read_text())
         for method in (results["methods"] if methods is None else [m for m in methods if m in results["methods"]]):
             run = results["methods"][method]
             index = run_member_index(run, member)
-            entry = _copy(Path(run["path"]), member, out, layout, method)
-            entry["measured"] = remeasured(results_path.parent, method, Path(out) / entry["folder"])
+            entry = _copy(Path(run["path"]), member, staging, layout, method)
+            entry["measured"] = remeasured(finished[layout].parent, method, staging / entry["folder"])
             entry["grid_measured"] = {partner: round(values[index], 2) for partner, values in run["final"].items()}
             entries.append({**entry, "preset": results["preset"], "seeds": results["seeds"]})
         proxy = results.get("partner_sources", {}).get(PROXY)
         if proxy:
-            entries.append({**_copy(Path(proxy["path"]), None, out, layout, PROXY), "measured": {}})
-    index = {"grid": str(grid), "layouts": [path.parent.name for path in layouts],
-             "grid_config": _grid_config(Path(grid)), "command": command,
-             "code_version": code_version(), "created": time.strftime("%Y-%m-%dT%H:%M:%S"), "entries": entries}
+            entries.append({**_copy(Path(proxy["path"]), None, staging, layout, PROXY), "measured": {}})
+    build = {"grid": str(grid), "layouts": taken, "grid_config": _grid_config(Path(grid)), "command": command,
+             "code_version": code_version(), "created": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    previous = zoo_index(out)
+    kept = [e for e in previous["entries"] if e["layout"] not in taken]
+    builds = [{**b, "layouts": [layout for layout in b["layouts"] if layout not in taken]}
+              for b in zoo_builds(previous)]
+    all_entries = kept + entries
+    index = {"layouts": sorted({e["layout"] for e in all_entries}),
+             "builds": [b for b in builds if b["layouts"]] + [build], "entries": all_entries}
+    for layout in taken:  # each rebuilt layout replaced whole, so no agent of an earlier build stays behind
+        shutil.rmtree(Path(out) / layout, ignore_errors=True)
+        if (staging / layout).exists():
+            (staging / layout).rename(Path(out) / layout)
+    shutil.rmtree(staging, ignore_errors=True)
     atomic_write_bytes(Path(out) / INDEX, json.dumps(index, indent=1).encode())
     return index
 
