@@ -130,3 +130,39 @@ def test_grid_refuses_an_unknown_layout_or_method_before_any_work(tmp_path):
                                  "--out", str(tmp_path / "g")])
     assert r.exit_code == 2 and "NOPE" in r.output
     assert not (tmp_path / "g").exists()
+
+
+def test_in_this_process_each_run_writes_its_results_before_the_next_one_starts(tmp_path, monkeypatch):
+    """A grid run in this process leaves each finished layout's results.json (what `gamma zoo build` reads) before
+    the next layout trains; a parallel executor gets every run's stages at once."""
+    from rich.console import Console
+    from gamma_coop.execution import LocalExecutor
+    from gamma_coop.experiment import RunConfig, plan
+    seen = []  # per call of the stage runner: the runs it got, the layouts with results.json then, labelled
+
+    def stages(batch, resume, console, executor, labelled):
+        seen.append(([out.name for _, out in batch], sorted(p.parent.name for p in tmp_path.glob("*/results.json")),
+                     labelled))
+        return [{"layout": cfg.layout} for cfg, _ in batch]
+    monkeypatch.setattr(plan, "_run_stages", stages)
+    monkeypatch.setattr("gamma_coop.evaluation.report.write_report", lambda results, out: None)
+    layouts = ("cramped_room", "coordination_ring")
+    runs = [(RunConfig.for_preset("quick", layout=layout), tmp_path / layout) for layout in layouts]
+    finished = []
+    documents = plan.run_experiments(runs, console=Console(quiet=True), executor=LocalExecutor(Console(quiet=True)),
+                                     after_each=lambda docs: finished.append(len(docs)))
+    assert seen == [(["cramped_room"], [], True), (["coordination_ring"], ["cramped_room"], True)]
+    assert finished == [1, 2] and [d["layout"] for d in documents] == list(layouts)
+
+    class Parallel:  # like RayExecutor: stages run after submit, at wait
+        def submit(self, task):
+            pass
+
+        def wait(self):
+            pass
+    for path in tmp_path.glob("*/results.json"):
+        path.unlink()
+    seen.clear(), finished.clear()
+    plan.run_experiments(runs, console=Console(quiet=True), executor=Parallel(),
+                         after_each=lambda docs: finished.append(len(docs)))
+    assert seen == [(["cramped_room", "coordination_ring"], [], True)] and finished == [2]

@@ -1,7 +1,6 @@
 """The protocol: counterbalanced round orders, the pages, answer validation, and configs refused with one clear
 message (unknown agents and layouts, path traversal, typos)."""
 
-import itertools
 from collections import Counter
 
 import pytest
@@ -117,12 +116,23 @@ def test_config_files(tmp_path):
     assert [c.layout for c in conditions_for(config, 0)] == ["counter_circuit_o_1order"]
 
 
-def test_example_config_is_valid():
+def test_example_config_is_the_papers_study():
+    """examples/study.toml is the paper's study on cramped_room: FCP, FCP+GAMMA and GAMMA-HA-DFT from the zoo in
+    counterbalanced rounds, each followed by the four Likert questions; every agent it names loads."""
     from pathlib import Path
+    from gamma_coop.study.agents import load_agent
     config = load_config(Path(__file__).parent.parent / "examples" / "study.toml")
-    assert {a.name for a in config.agents} >= set(config.round_agents)
-    assert len(list(itertools.chain(config.round_agents))) >= 2
-    from gamma_coop.study.agents import check_source, load_agent
+    assert config.rounds.layouts == ["cramped_room"]
+    assert sorted(config.agent(name).source for name in config.round_agents) == [
+        "zoo:cramped_room/FCP", "zoo:cramped_room/FCP+GAMMA", "zoo:cramped_room/GAMMA-HA-DFT"]
+    orders = [[c.agent for c in conditions_for(config, k)] for k in range(6)]
+    for position in range(3):  # over a block of participants each agent plays in each position equally often
+        assert sorted(order[position] for order in orders) == sorted(config.round_agents * 2)
+    steps = steps_for(config, conditions_for(config, 0))
+    surveys = [step for step in steps if step.kind == "survey"]
+    assert len(surveys) == 3
+    assert all([q.key for q in step.questions] == ["coordination", "adapted", "humanlike", "frustrating"]
+               for step in surveys)
     for agent in config.agents:  # trained agents from the zoo, usable on a fresh install
         if agent.source != "human":
             loaded = load_agent(config.parsed_source(agent.name), agent.source)

@@ -94,17 +94,13 @@ def run_replication(cfg: ReplicationConfig, out: Path, resume: bool = False, con
     executor = executor or LocalExecutor(console)
     out = Path(out)
     runs = [(cfg.run_config(b), out / f"base{b}") for b in cfg.base_seeds]  # every config checked before work
+
+    def after_each(documents: list[dict]) -> None:  # in this process: after each base seed
+        console.print(compile_summary(documents))
+        if 1 < len(documents) < len(runs):  # the analysis so far, readable while the next one trains
+            write_replication(cfg, documents, out)
     try:
-        if isinstance(executor, LocalExecutor):
-            documents = []
-            for run in runs:
-                console.print(f"[bold]base seed {run[0].seed}[/] ({len(documents) + 1} of {len(runs)})")
-                documents += run_experiments([run], resume=resume, console=console, executor=executor)
-                console.print(compile_summary(documents))
-                if 1 < len(documents) < len(runs):  # the analysis so far, readable while the next one trains
-                    write_replication(cfg, documents, out)
-        else:
-            documents = run_experiments(runs, resume=resume, console=console, executor=executor)
+        documents = run_experiments(runs, resume=resume, console=console, executor=executor, after_each=after_each)
     except StageFailed as err:
         raise PipelineError(f"stage failed: {err}") from err
     return write_replication(cfg, documents, out)

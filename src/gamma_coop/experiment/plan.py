@@ -8,7 +8,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 from rich.console import Console
 
@@ -30,26 +30,36 @@ def run_experiment(cfg: RunConfig, out: Path, resume: bool = False, console: Opt
 
 
 def run_experiments(runs: Sequence[tuple[RunConfig, Path]], resume: bool = False, console: Optional[Console] = None,
-                    executor=None) -> list[dict]:
-    """Several runs (a grid's layouts) on one executor, each writing OUT/results.json and its report. Every stage
-    of every run is submitted before the first wait, so a parallel executor runs independent stages and layouts
-    together; in this process they run in the order submitted."""
+                    executor=None, after_each: Optional[Callable[[list[dict]], None]] = None) -> list[dict]:
+    """Several runs (a grid's layouts, a replication's base seeds) on one executor, each writing OUT/results.json
+    and its report. In this process (`LocalExecutor`, which runs a stage when it is submitted) the runs go one
+    after another, and each writes its results before the next starts: a grid's finished layout is ready for
+    `gamma zoo build` while the next one trains. A parallel executor gets every stage of every run before the
+    first wait, so independent stages and runs go together. `after_each(documents so far)` is called as runs
+    finish (after each one in this process, once at the end otherwise)."""
     from gamma_coop.evaluation.report import write_report
+    console = console or Console(stderr=True)
+    executor = executor or LocalExecutor(console)
+    labelled = len({cfg.layout for cfg, _ in runs}) > 1  # stage labels name the layout where runs differ in it
     start = time.perf_counter()
-    documents = _run_stages(runs, resume, console, executor)
-    for results, (_, out) in zip(documents, runs):
-        results["wall_s"] = time.perf_counter() - start
-        atomic_write_bytes(out / "results.json", json.dumps(results, indent=1).encode())
-        write_report(results, out / "report")
+    batches = [[run] for run in runs] if isinstance(executor, LocalExecutor) else [list(runs)]
+    documents: list[dict] = []
+    for batch in batches:
+        if len(batches) > 1:
+            console.print(f"[bold]run {len(documents) + 1} of {len(runs)}: {batch[0][1]}[/]")
+        for results, (_, out) in zip(_run_stages(batch, resume, console, executor, labelled), batch):
+            results["wall_s"] = time.perf_counter() - start  # from the start of all runs to the end of this one
+            atomic_write_bytes(out / "results.json", json.dumps(results, indent=1).encode())
+            write_report(results, out / "report")
+            documents.append(results)
+        if after_each:
+            after_each(documents)
     return documents
 
 
-def _run_stages(runs: Sequence[tuple[RunConfig, Path]], resume: bool, console: Optional[Console],
-                executor) -> list[dict]:
+def _run_stages(runs: Sequence[tuple[RunConfig, Path]], resume: bool, console: Console, executor,
+                labelled: bool) -> list[dict]:
     """Every stage of every run, then each run's results document (figures included)."""
-    console = console or Console(stderr=True)
-    executor = executor or LocalExecutor(console)
-    labelled = len(runs) > 1
     plans = [submit(cfg, Stages(out, resume, console, executor, f"{cfg.layout}/" if labelled else ""))
              for cfg, out in runs]
     executor.wait()
