@@ -57,6 +57,8 @@ def test_the_critic_is_zeroed_and_the_actions_are_unchanged():
 
 def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkeypatch):
     grid, coop, proxy = _grid(tmp_path)
+    manifest = json.loads((coop / "manifest.json").read_text())
+    (coop / "manifest.json").write_text(json.dumps({**manifest, "code_version": "0.1.0+trained"}))  # another commit
     measured = []  # (agent folder's files, partners, episodes, seed) of every evaluation, then its result
 
     def spy(path, partners, **kw):
@@ -89,6 +91,7 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkey
         assert got.dtype == np.float32  # stored as float16, played in float32
         np.testing.assert_array_equal(got[0], np.asarray(want[1], np.float16).astype(np.float32))  # member b's actor
     assert copied.manifest["zoo"]["from"] == str(coop)
+    assert copied.manifest["zoo"]["trained_by"] == entry["trained_by"] == "0.1.0+trained"
     assert [m.id for m in load_population(zoo_path("cramped_room/bc_test", tmp_path / "zoo")).members] == ["a"]
     assert zoo_index(tmp_path / "zoo")["builds"][0]["command"] == "gamma zoo build --grid grid"
     with pytest.raises(ZooError, match="'cramped_room/MEP' does not ship; the zoo has cramped_room/FCP"):

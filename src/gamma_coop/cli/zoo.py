@@ -37,8 +37,10 @@ def zoo_list():
         table.add_row(f"zoo:{e['name']}", e["member"], *measured, f"{e['bytes'] / 1024:.0f} KB")
     console.print(table)
     for build in zoo_builds(index):
+        trained = sorted({e["trained_by"] for e in index["entries"] if e["layout"] in build["layouts"]
+                          and e.get("trained_by")})
         console.print(f"{', '.join(build['layouts'])}: made by {build['command']} (code {build['code_version']}, "
-                      f"{build['created']})")
+                      f"{build['created']})" + (f"; trained by code {', '.join(trained)}" if trained else ""))
 
 
 @app.command("build")

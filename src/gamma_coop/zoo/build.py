@@ -159,14 +159,15 @@ def _copy(source: Path, member: str | None, out: Path, layout: str, method: str)
         rounding_effect(pop.net, one, as_float16(one), check_states(pop.layout, pop.dynamics, pop.net.obs)))
     half = effect is not None and half_is_safe(effect)
     extra = {key: value for key, value in pop.manifest.items() if key not in _POPULATION_KEYS}
+    trained_by = pop.manifest.get("code_version")  # the copy's own code_version is the build's
     save_population(Path(out) / folder, method=pop.method, layout=pop.layout, dynamics=pop.dynamics,
                     horizon=pop.horizon, net=pop.net, members=[pop.members[int(keep[0])]], params=params,
                     config=pop.manifest["config"], compress=True, half=half,
                     extra={**extra, "zoo": {"from": str(source), "member": member, "critic": "zeroed (plays only)",
-                                            "float16_check": effect}})
+                                            "float16_check": effect, "trained_by": trained_by}})
     size = sum(f.stat().st_size for f in (Path(out) / folder).iterdir())
     return {"name": f"{layout}/{method}", "layout": layout, "method": method, "folder": folder, "member": member,
-            "from": str(source), "bytes": size, "stored_as": "float16" if half else "float32",
+            "from": str(source), "trained_by": trained_by, "bytes": size, "stored_as": "float16" if half else "float32",
             **({"val_accuracy": pop.manifest["bc"]["val_accuracy"]} if "bc" in pop.manifest else {})}
 
 
