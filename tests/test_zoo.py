@@ -59,6 +59,9 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkey
     grid, coop, proxy = _grid(tmp_path)
     manifest = json.loads((coop / "manifest.json").read_text())
     (coop / "manifest.json").write_text(json.dumps({**manifest, "code_version": "0.1.0+trained"}))  # another commit
+    results = json.loads((grid / "cramped_room" / "results.json").read_text())
+    results["methods"]["FCP"]["exploits_proxy"] = True  # as a results document marks PPO-BC
+    (grid / "cramped_room" / "results.json").write_text(json.dumps(results))
     measured = []  # (agent folder's files, partners, episodes, seed) of every evaluation, then its result
 
     def spy(path, partners, **kw):
@@ -74,6 +77,7 @@ def test_a_zoo_is_built_from_a_grid_and_its_agents_load_by_name(tmp_path, monkey
     assert index["layouts"] == ["cramped_room"]
     entry = index["entries"][0]
     assert entry["member"] == "b" and entry["grid_measured"] == {"heldout": 20.0, "bc_test": 2.0}
+    assert [e.get("exploits_proxy", False) for e in index["entries"]] == [False, True, False]
     # measured again: the shipped agent, with the run's evaluation partners, episodes and seed
     files, partners, kw, final = measured[0]
     assert files == {f.name: f.read_bytes() for f in zoo_path("cramped_room/FCP+GAMMA", tmp_path / "zoo").iterdir()}
@@ -145,6 +149,9 @@ def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
     r = CliRunner().invoke(app, ["zoo", "list"])
     assert r.exit_code == 0 and all(f"zoo:{e['name']}" in r.output for e in index["entries"]), r.output
     assert all(build["code_version"] in r.output for build in zoo_builds(index))  # what made each layout's agents
+    exploiting = [e for e in index["entries"] if e.get("exploits_proxy")]
+    assert {e["method"] for e in exploiting} <= {"PPO-BC", "PPO-BC+GAMMA"}
+    assert ("†" in r.output) == bool(exploiting)  # not judged with the human proxy
 
 
 def test_float16_storage_changes_no_action_of_the_shipped_agents_on_states_of_every_layout():

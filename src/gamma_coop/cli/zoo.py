@@ -16,7 +16,7 @@ app = typer.Typer(help="Trained agents shipped with the package: zoo:LAYOUT/METH
 @app.command("list")
 def zoo_list():
     """What ships, layout by layout: each agent with the returns measured for it."""
-    from gamma_coop.zoo import zoo_builds, zoo_index
+    from gamma_coop.zoo import PROXY, zoo_builds, zoo_index
     index = zoo_index()
     if not index["entries"]:
         fail("this installation ships no zoo agents")
@@ -34,8 +34,13 @@ def zoo_list():
         measured = [f"{e['measured'][p]:.1f}" if p in e["measured"] else "-" for p in partners]
         if e["method"] == "bc_test":
             measured[0] = f"(proxy; action accuracy {e['val_accuracy']:.2f})" if "val_accuracy" in e else "(proxy)"
+        elif e.get("exploits_proxy") and PROXY in e["measured"]:
+            measured[0] += " †"
         table.add_row(f"zoo:{e['name']}", e["member"], *measured, f"{e['bytes'] / 1024:.0f} KB")
     console.print(table)
+    if any(e.get("exploits_proxy") for e in index["entries"]):
+        console.print(f"† trained with a BC model of humans: not judged with the human proxy {PROXY} (the paper's "
+                      f"protocol)")
     for build in zoo_builds(index):
         trained = sorted({e["trained_by"] for e in index["entries"] if e["layout"] in build["layouts"]
                           and e.get("trained_by")})

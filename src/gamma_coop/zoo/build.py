@@ -55,7 +55,8 @@ def build_zoo(grid: Path, out: Path = AGENTS, methods: Optional[Sequence[str]] =
             entry = _copy(Path(run["path"]), member, staging, layout, method)
             entry["measured"] = remeasured(finished[layout].parent, method, staging / entry["folder"])
             entry["grid_measured"] = {partner: round(values[index], 2) for partner, values in run["final"].items()}
-            entries.append({**entry, "preset": results["preset"], "seeds": results["seeds"]})
+            entries.append({**entry, "preset": results["preset"], "seeds": results["seeds"],
+                            **({"exploits_proxy": True} if run.get("exploits_proxy") else {})})
         proxy = results.get("partner_sources", {}).get(PROXY)
         if proxy:
             entries.append({**_copy(Path(proxy["path"]), None, staging, layout, PROXY), "measured": {}})
