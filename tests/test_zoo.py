@@ -151,7 +151,7 @@ def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
     assert all(build["code_version"] in r.output for build in zoo_builds(index))  # what made each layout's agents
     exploiting = [e for e in index["entries"] if e.get("exploits_proxy")]
     assert {e["method"] for e in exploiting} <= {"PPO-BC", "PPO-BC+GAMMA"}
-    assert ("†" in r.output) == bool(exploiting)  # not judged with the human proxy
+    assert r.output.count("†") == (len(exploiting) + 1 if exploiting else 0)  # each one's proxy return, the key
 
 
 def test_float16_storage_changes_no_action_of_the_shipped_agents_on_states_of_every_layout():
