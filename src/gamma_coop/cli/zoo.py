@@ -21,11 +21,8 @@ def zoo_list():
     if not index["entries"]:
         fail("this installation ships no zoo agents")
     partners = sorted({p for e in index["entries"] for p in e["measured"]}, key=lambda p: (p != "bc_test", p))
-    how = ("measured again with the shipped parameters" if all("grid_measured" in e for e in index["entries"]
-                                                               if e["method"] != "bc_test")
-           else "as its grid run measured that seed")  # a zoo built before agents were measured again
     table = Table("agent", "member", *[f"vs {p}" for p in partners], "size", title="gamma zoo, by layout (mean "
-                  f"sparse return over its grid run's evaluation episodes, {how})")
+                  "sparse return over its grid run's evaluation episodes)")
     layout = None
     for e in sorted(index["entries"], key=lambda e: e["layout"]):  # each layout's entries in the order built
         if layout is not None and e["layout"] != layout:
@@ -44,8 +41,12 @@ def zoo_list():
     for build in zoo_builds(index):
         trained = sorted({e["trained_by"] for e in index["entries"] if e["layout"] in build["layouts"]
                           and e.get("trained_by")})
+        measured = [e for e in index["entries"] if e["layout"] in build["layouts"] and e["measured"]]
+        how = ("measured again with the shipped parameters" if all("grid_measured" in e for e in measured)
+               else "as its grid run measured that seed")  # a build from before agents were measured again
         console.print(f"{', '.join(build['layouts'])}: made by {build['command']} (code {build['code_version']}, "
-                      f"{build['created']})" + (f"; trained by code {', '.join(trained)}" if trained else ""))
+                      f"{build['created']})" + (f"; trained by code {', '.join(trained)}" if trained else "")
+                      + f"; returns {how}")
 
 
 @app.command("build")
