@@ -70,6 +70,8 @@ def test_a_copy_of_a_paper_layout_keeps_its_dynamics_unless_the_file_says_otherw
     ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'cook_time': 99999999999}", "cook time 99999999999"),
     ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'delivery_reward': 1e999}", "value inf"),
     ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'order_bonus': 'lots'}", "'order_bonus' must be a number"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'onion_value': 1, 'tomato_value': [None]}", "'tomato_value' must be a number"),
+    ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'onion_time': 1, 'tomato_time': [None]}", "'tomato_time' must be a number"),
     ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'recipe_times': 5, 'start_all_orders': [{'ingredients': ['onion']}]}",
      "one entry per order"),
     ("{'grid': 'XPXXX\\nO12 D\\nXSXXX', 'rew_shaping_params': {'PLACEMENT_IN_POT_REW': 'x', "

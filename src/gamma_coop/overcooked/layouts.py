@@ -232,6 +232,9 @@ def _recipe_tables(spec: dict, orders: list, fail) -> tuple[np.ndarray, np.ndarr
                  ("tomato_time", "recipe_times"), ("recipe_times", "cook_time")):
         if a in spec and b in spec:
             fail(f"'{a}' and '{b}' cannot both be given")
+    for key in ("delivery_reward", "onion_value", "tomato_value", "cook_time", "onion_time", "tomato_time"):
+        if key in spec and (isinstance(spec[key], bool) or not isinstance(spec[key], (int, float))):
+            fail(f"'{key}' must be a number, got {spec[key]!r}")  # before any arithmetic with it; sizes below
     mappings = {}
     for key in ("recipe_values", "recipe_times"):
         if key in spec:
