@@ -92,6 +92,7 @@ def test_cli_bench_cooperator_times_vmapped_seeds_and_projects_a_stage(tmp_path)
                                       "--seeds", "2", "--stage-steps", "100000", "--json", str(out)])
     assert result.exit_code == 0, result.output
     (r,) = json.loads(out.read_text())
-    assert (r["seeds"], r["num_envs"], r["stage_steps"]) == (2, 32, 100_000) and 0 < r["rollout_share"] < 1
+    # the rollout and the whole call are timed apart (one call each): on a busy CPU the share came out 1.016 in CI
+    assert (r["seeds"], r["num_envs"], r["stage_steps"]) == (2, 32, 100_000) and 0 < r["rollout_share"] < 1.5
     assert r["stage_s"] == pytest.approx(r["compile_s"] + 2 * 100_000 / r["steps_per_s"])
     assert "projected stage" in result.output
