@@ -39,10 +39,9 @@ def zoo_list():
         console.print(f"† trained with a BC model of humans: not judged with the human proxy {PROXY} (the paper's "
                       f"protocol)")
     for build in zoo_builds(index):
-        trained = sorted({e["trained_by"] for e in index["entries"] if e["layout"] in build["layouts"]
-                          and e.get("trained_by")})
-        measured = [e for e in index["entries"] if e["layout"] in build["layouts"] and e["measured"]]
-        how = ("measured again with the shipped parameters" if all("grid_measured" in e for e in measured)
+        built = [e for e in index["entries"] if e["layout"] in build["layouts"]]
+        trained = sorted({e["trained_by"] for e in built if e.get("trained_by")})
+        how = ("measured again with the shipped parameters" if all("grid_measured" in e for e in built if e["measured"])
                else "as its grid run measured that seed")  # a build from before agents were measured again
         console.print(f"{', '.join(build['layouts'])}: made by {build['command']} (code {build['code_version']}, "
                       f"{build['created']})" + (f"; trained by code {', '.join(trained)}" if trained else "")
