@@ -173,8 +173,9 @@ def test_a_page_closed_for_flooding_waits_out_the_cool_down_and_plays_on(tmp_pat
     """Key presses far over the session's message rate close the socket with 4430 (too many messages): the page
     says so, retries through the cool-down (half the abandon limit) and is put back into the same round, which
     plays on to its end. Before the page retried on 4430, it stopped at the close and the round was abandoned."""
-    # pings far apart: on a starved CPU (a full suite beside a grid) a late pong closed the socket before the flood did
-    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=300, countdown_s=0, max_messages_per_s=0.1,
+    # pings far apart: on a starved CPU (a full suite beside a grid) a late pong closed the socket before the flood did;
+    # one key let through per 50 s, so that no key the limit lets through breaks the flood however slowly it is typed
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=300, countdown_s=0, max_messages_per_s=0.02,
                       abandon_after_s=6.0, max_absent_share=0.9, ping_interval_s=10.0, ping_timeout_s=30.0)
     for key in ("consent", "instructions", "practice", "attention", "final"):
         data.pop(key)

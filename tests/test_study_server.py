@@ -19,6 +19,7 @@ from gamma_coop.study.export import check_replay, export_games  # noqa: E402
 from gamma_coop.study.messages import BadMessage, RateLimit, parse_client_message  # noqa: E402
 from gamma_coop.study.server import create_app  # noqa: E402
 from gamma_coop.study.storage import COMPLETE, INCOMPLETE, SKIPPED  # noqa: E402
+from gamma_coop.study.web.sockets import FLOOD_MESSAGES  # noqa: E402
 from study_support import ADMIN, LIKERT, database_rows, make_runtime, play_over_socket, study_data, submit  # noqa: E402
 from study_support import human_pair_data, join as _join  # noqa: E402
 
@@ -161,6 +162,12 @@ def test_message_parsing_and_rate_limit():
     assert sum(limit.allow() for _ in range(50)) == 10      # a burst of at most `rate`
     now[0] += 0.5
     assert sum(limit.allow() for _ in range(50)) == 5       # then `rate` a second
+    slow = RateLimit(0.25, clock=lambda: now[0])             # below one a second: one message every 4 s
+    assert [slow.allow() for _ in range(3)] == [True, False, False]
+    now[0] += 3.9
+    assert not slow.allow()
+    now[0] += 0.1
+    assert [slow.allow() for _ in range(2)] == [True, False]
 
 
 def test_unknown_session_socket_is_refused(client):
@@ -170,12 +177,31 @@ def test_unknown_session_socket_is_refused(client):
             ws.receive_json()
 
 
+# One message let through per 50 s: a flood cannot be broken up by messages the limit lets through, however slowly
+# a starved CPU sends it (at 5 a second, a flood sent slower than FLOOD_MESSAGES per 0.2 s was never closed)
+FLOOD_RATE = 0.02
+
+
+def flood(ws) -> int:
+    """Send past FLOOD_MESSAGES refused in a row; the code the server closes the socket with. Fails, rather than
+    waiting for ever, if a round it plays ends first (a socket with no game is told "refused" and stays open)."""
+    from starlette.websockets import WebSocketDisconnect
+    for _ in range(2 * FLOOD_MESSAGES):
+        ws.send_text('{"type": "action", "action": 1}')
+    with pytest.raises(WebSocketDisconnect) as closed:
+        while True:
+            message = ws.receive_json()
+            if message["type"] == "end" and message["status"] != "refused":
+                pytest.fail("the round ended and the flood was never closed")
+    return closed.value.code
+
+
 def test_a_socket_that_was_looking_up_its_session_while_another_flooded_is_refused(tmp_path):
     """The one-socket place a flood frees is not taken by a connection that arrived before the flood was caught:
     its session is cooling down by the time its lookup returns."""
     from starlette.websockets import WebSocketDisconnect
-    runtime = make_runtime(study_data(tmp_path / "study.db", max_sockets_per_session=1, max_messages_per_s=5),
-                           tmp_path)
+    runtime = make_runtime(study_data(tmp_path / "study.db", max_sockets_per_session=1,
+                                      max_messages_per_s=FLOOD_RATE), tmp_path)
     looking_up, go_on, slow = threading.Event(), threading.Event(), threading.Event()
     lookup = runtime.participants.get
 
@@ -202,12 +228,7 @@ def test_a_socket_that_was_looking_up_its_session_while_another_flooded_is_refus
             thread = threading.Thread(target=connect_late)
             thread.start()
             assert looking_up.wait(30)                     # the late socket is inside its lookup
-            with pytest.raises(WebSocketDisconnect) as closed:
-                for _ in range(10_000):                    # past the rate limit until the server closes it
-                    flooder.send_text('{"type": "action", "action": 1}')
-                while True:
-                    flooder.receive_json()
-            assert closed.value.code == 4430                # slow down: the page retries later
+            assert flood(flooder) == 4430                  # slow down: the page retries later
         go_on.set()
         thread.join(30)
     assert late["outcome"] == ("refused", 4430)
@@ -217,8 +238,8 @@ def test_a_flooded_page_is_taken_back_before_its_round_is_abandoned(tmp_path):
     """A flood closes the socket with 4430 (slow down); the session may reconnect after half the abandon limit, and
     the round it was playing goes on (it was not abandoned and does not start again)."""
     from starlette.websockets import WebSocketDisconnect
-    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_messages_per_s=5, abandon_after_s=8.0,
-                      max_absent_share=0.5)  # the 4-s cool-down is a fifth of the round: it must not void it here
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=400, max_messages_per_s=FLOOD_RATE,
+                      abandon_after_s=8.0, max_absent_share=0.5)  # the 4-s cool-down is a fifth of the round: it must not void it here
     data.pop("practice")  # the first game is then a 20-s round, which outlasts the flood and the cool-down
     runtime = make_runtime(data, tmp_path)
     with TestClient(create_app(runtime)) as client:
@@ -227,12 +248,7 @@ def test_a_flooded_page_is_taken_back_before_its_round_is_abandoned(tmp_path):
             assert submit(client, token, answers).status_code == 200
         with client.websocket_connect(f"/ws/{token}") as flooder:
             assert flooder.receive_json()["type"] == "start"
-            with pytest.raises(WebSocketDisconnect) as closed:
-                for _ in range(1_000):  # past FLOOD_MESSAGES refused in a row
-                    flooder.send_text('{"type": "action", "action": 1}')
-                while True:
-                    flooder.receive_json()
-            assert closed.value.code == 4430
+            assert flood(flooder) == 4430
         flooded_at = time.monotonic()
         with pytest.raises(WebSocketDisconnect) as early:  # still cooling down
             with client.websocket_connect(f"/ws/{token}") as ws:

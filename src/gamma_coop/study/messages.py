@@ -37,15 +37,16 @@ def parse_client_message(message: Union[str, bytes, None]) -> int:
 
 
 class RateLimit:
-    """A token bucket: `rate` messages a second on average, bursts of up to `rate`."""
+    """A token bucket: `rate` messages a second on average, bursts of up to `rate` (at least one message: a rate
+    below one a second lets one through every 1/rate seconds, not none ever)."""
 
     def __init__(self, rate: float, clock=time.monotonic):
-        self.rate, self.clock = rate, clock
-        self.tokens, self.last = rate, clock()
+        self.rate, self.burst, self.clock = rate, max(1.0, rate), clock
+        self.tokens, self.last = self.burst, clock()
 
     def allow(self) -> bool:
         now = self.clock()
-        self.tokens = min(self.rate, self.tokens + (now - self.last) * self.rate)
+        self.tokens = min(self.burst, self.tokens + (now - self.last) * self.rate)
         self.last = now
         if self.tokens < 1:
             return False
