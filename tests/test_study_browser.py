@@ -174,8 +174,9 @@ def test_a_page_closed_for_flooding_waits_out_the_cool_down_and_plays_on(tmp_pat
     says so, retries through the cool-down (half the abandon limit) and is put back into the same round, which
     plays on to its end. Before the page retried on 4430, it stopped at the close and the round was abandoned."""
     # pings far apart: on a starved CPU (a full suite beside a grid) a late pong closed the socket before the flood did;
-    # one key let through per 50 s, so that no key the limit lets through breaks the flood however slowly it is typed
-    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=300, countdown_s=0, max_messages_per_s=0.02,
+    # one key let through, then none for 1000 s: no key the limit lets through breaks the flood however slowly it
+    # is typed
+    data = study_data(tmp_path / "study.db", tick_ms=50, horizon=300, countdown_s=0, max_messages_per_s=0.001,
                       abandon_after_s=6.0, max_absent_share=0.9, ping_interval_s=10.0, ping_timeout_s=30.0)
     for key in ("consent", "instructions", "practice", "attention", "final"):
         data.pop(key)
@@ -187,7 +188,9 @@ def test_a_page_closed_for_flooding_waits_out_the_cool_down_and_plays_on(tmp_pat
         page.wait_for_selector("canvas#game")
         for i in range(600):                      # distinct key presses: each one is a message
             page.keyboard.press(KEYS[i % 4])
-            if i % 50 == 49 and "Too many key presses" in page.inner_text("#status"):
+            # looked at after every press: the notice lasts until the page is back after its cool-down, which slow
+            # presses (a starved CPU) outlasted when it was looked at every 50th
+            if "Too many key presses" in page.inner_text("#status"):
                 break
         assert "Too many key presses: reconnecting" in page.inner_text("#status")
         page.wait_for_function("document.getElementById('status').textContent.includes('Reconnected: the round "

@@ -177,9 +177,10 @@ def test_unknown_session_socket_is_refused(client):
             ws.receive_json()
 
 
-# One message let through per 50 s: a flood cannot be broken up by messages the limit lets through, however slowly
-# a starved CPU sends it (at 5 a second, a flood sent slower than FLOOD_MESSAGES per 0.2 s was never closed)
-FLOOD_RATE = 0.02
+# One message let through, then none for 1000 s: a flood cannot be broken up by messages the limit lets through,
+# however slowly a starved CPU sends it (at 5 a second, a flood sent slower than FLOOD_MESSAGES per 0.2 s was never
+# closed)
+FLOOD_RATE = 0.001
 
 
 def flood(ws) -> int:
