@@ -20,12 +20,6 @@ if _OWN_CACHE:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="gamma-test-xla-cache-")
 
 
-def pytest_collection_modifyitems(items):
-    """The slow tests (over a minute each) first: xdist hands tests out in this order, and one started late leaves
-    the other worker idle until it ends (longest first is the classic way to shorten a schedule)."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: the rest keep their order
-
-
 def pytest_unconfigure(config):
     if _OWN_CACHE:
         shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)

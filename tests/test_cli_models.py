@@ -2,7 +2,6 @@
 
 import json
 
-import pytest
 from typer.testing import CliRunner
 
 from factories import tiny_population
@@ -11,7 +10,6 @@ from gamma_coop.cli import app
 runner = CliRunner()
 
 
-@pytest.mark.slow
 def test_collect_bc_vae_finetune_eval(tmp_path):
     pop = tiny_population(tmp_path / "pop")
     data = tmp_path / "data.npz"

@@ -49,7 +49,6 @@ def test_gamma_asks_for_the_host_devices_the_environment_names():
             host_device_flags({"GAMMA_HOST_DEVICES": bad})
 
 
-@pytest.mark.slow
 def test_runs_split_over_two_host_devices_train_what_one_device_trains(tmp_path):
     script = tmp_path / "train.py"
     script.write_text(TRAIN_THREE_RUNS)

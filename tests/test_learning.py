@@ -31,14 +31,12 @@ def selfplay(tmp_path_factory):
     return pop
 
 
-@pytest.mark.slow
 def test_quick_self_play_reaches_150(selfplay):
     env = Overcooked("cramped_room")
     member = selfplay.agent()
     assert evaluate_pair(env, member, member, EPISODES, jax.random.PRNGKey(1)).mean >= 150
 
 
-@pytest.mark.slow
 def test_a_cooperator_learns_to_cook_beside_a_partner_that_does_nothing():
     """With a partner that only stays, every soup is the Cooperator's own, so an untrained one scores ~0 (a
     competent partner scores 100+ beside an untrained Cooperator, which left the old margin inside the spread
