@@ -54,7 +54,9 @@ def test_runs_split_over_two_host_devices_train_what_one_device_trains(tmp_path)
     script.write_text(TRAIN_THREE_RUNS)
     runs = {}
     for name, devices in (("one", 1), ("two", 2)):
-        env = {**os.environ, "XLA_FLAGS": f"{HOST_DEVICES}={devices}", "JAX_PLATFORMS": "cpu"}
+        # the suite's XLA flags kept (conftest: unoptimised backend, a quarter of the compile time)
+        env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {HOST_DEVICES}={devices}".strip(),
+               "JAX_PLATFORMS": "cpu"}
         done = subprocess.run([sys.executable, str(script), str(tmp_path / f"{name}.npz")], env=env, check=True,
                               capture_output=True, text=True, timeout=300)
         runs[name] = json.loads(done.stdout.strip().splitlines()[-1]), np.load(tmp_path / f"{name}.npz")
@@ -69,8 +71,7 @@ def test_runs_split_over_two_host_devices_train_what_one_device_trains(tmp_path)
 
 def test_gamma_host_devices_reach_xla_through_the_command(tmp_path):
     out = tmp_path / "bench.json"
-    env = {**os.environ, "GAMMA_HOST_DEVICES": "2", "JAX_PLATFORMS": "cpu"}
-    env.pop("XLA_FLAGS", None)
+    env = {**os.environ, "GAMMA_HOST_DEVICES": "2", "JAX_PLATFORMS": "cpu"}  # gamma adds its flag to the suite's
     subprocess.run([sys.executable, "-m", "gamma_coop.cli", "bench", "cooperator", "--presets", "quick", "--partners",
                     "self-play", "--seeds", "2", "--calls", "1", "--json", str(out)], env=env, check=True,
                    capture_output=True, timeout=300)
