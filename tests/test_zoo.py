@@ -16,10 +16,13 @@ from gamma_coop.artifacts import method_slug
 from gamma_coop.cli import app
 from gamma_coop.evaluation import cooperators
 from gamma_coop.evaluation.cooperators import evaluate_cooperator
+from gamma_coop.experiment.methods import METHODS
+from gamma_coop.grid import GRID_METHODS
 from gamma_coop.nets.policy import NetConfig, PolicyNet, without_critic
+from gamma_coop.overcooked.layouts import PAPER_LAYOUTS
 from gamma_coop.partners.population import load_population
 from gamma_coop.sources import PartnerSource, SourceError
-from gamma_coop.zoo import ZooError, zoo_builds, zoo_index, zoo_path
+from gamma_coop.zoo import AGENTS, ZooError, zoo_builds, zoo_index, zoo_path
 from gamma_coop.zoo.build import as_float16, build_zoo, check_states, half_is_safe, rounding_effect
 
 
@@ -152,6 +155,23 @@ def test_the_shipped_zoo_plays_wherever_an_agent_is_named():
     exploiting = [e for e in index["entries"] if e.get("exploits_proxy")]
     assert {e["method"] for e in exploiting} <= {"PPO-BC", "PPO-BC+GAMMA"}
     assert r.output.count("†") == (len(exploiting) + 1 if exploiting else 0)  # each one's proxy return, the key
+
+
+NO_HUMAN_DATA = {"multi_strategy_counter"}  # the 2019 human data covers the other five layouts (DESIGN.md)
+
+
+def test_the_shipped_zoo_holds_every_grid_method_on_every_layout_in_under_3_mb():
+    """Issue 31: seed 0 of every method the grid trains on each of the six layouts (those needing human data, and
+    the proxy bc_test, where it exists), in under 3 MB of package files."""
+    index = zoo_index()
+    shipped = {(e["layout"], e["method"]) for e in index["entries"]}
+    for layout in PAPER_LAYOUTS:
+        human = layout not in NO_HUMAN_DATA
+        expected = {m for m in GRID_METHODS if human or not METHODS[m].needs_human} | ({"bc_test"} if human else set())
+        assert {m for l, m in shipped if l == layout} == expected, layout
+    size = sum(f.stat().st_size for f in AGENTS.rglob("*") if f.is_file())
+    assert size < 3 * 2**20, f"the zoo takes {size / 2**20:.2f} MiB"
+    assert sum(e["bytes"] for e in index["entries"]) <= size  # the index's sizes are the files'
 
 
 def test_float16_storage_changes_no_action_of_the_shipped_agents_on_states_of_every_layout():
