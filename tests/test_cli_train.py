@@ -82,6 +82,41 @@ def test_ctrl_c_says_what_was_kept_and_how_to_continue(tmp_path):
     assert "2,000,000 env steps become 2,007,040" in stderr  # whole calls of 32 x 128 x 10 steps: said, not silent
 
 
+def test_a_ctrl_c_lost_in_a_garbage_collector_callback_still_stops_the_run_at_its_next_checkpoint(tmp_path):
+    """CI saw `gamma train` go on after Ctrl-C: the signal landed in JAX's gc callback, where Python drops the
+    KeyboardInterrupt ("Exception ignored in: _xla_gc_callback"). The run must stop once its checkpoint is written."""
+    import gc
+    import signal
+    import sys
+
+    import jax.numpy as jnp
+    import pytest
+
+    from gamma_coop.cli.app import _interrupted
+    from gamma_coop.training import STOP, ResumableRun
+
+    def ctrl_c_lands_here(phase, info):  # once, in the next collection
+        gc.callbacks.remove(ctrl_c_lands_here)
+        _interrupted(signal.SIGINT, None)
+
+    previous, unraisable, dropped = signal.getsignal(signal.SIGINT), sys.unraisablehook, []
+    gc.callbacks.append(ctrl_c_lands_here)
+    sys.unraisablehook = lambda exc: dropped.append(exc.exc_type)
+    try:
+        gc.collect()
+        sys.unraisablehook = unraisable
+        assert dropped == [KeyboardInterrupt]  # the handler's, dropped: Python would print it and go on
+        run = ResumableRun(tmp_path / "run", {}, resume=False, what="run", counter="call")
+        state, history, _ = run.restore({"w": jnp.zeros(3)})
+        with pytest.raises(KeyboardInterrupt):
+            run.save(state, history + [{"call": 1, "loss": 1.0}], 1)
+        assert run.checkpoint.exists() and (run.folder / "metrics.csv").exists()  # what was done is kept
+    finally:
+        sys.unraisablehook = unraisable
+        signal.signal(signal.SIGINT, previous)
+        STOP.clear()
+
+
 def test_an_output_that_cannot_be_written_is_refused_before_the_work(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")

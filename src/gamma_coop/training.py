@@ -13,6 +13,7 @@ the `tensorboard` package installed, in TensorBoard event files beside it (`gamm
 from __future__ import annotations
 
 import json
+import threading
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -24,6 +25,11 @@ from gamma_coop.tblog import EventLog, Scalar, row_scalars
 
 CHECKPOINT = "checkpoint.npz"
 METRICS = "metrics.csv"
+
+# Ctrl-C asks every run to stop. The command line's handler raises KeyboardInterrupt at once, but Python drops an
+# exception raised inside a garbage-collector callback (JAX registers one), so the handler sets this too and a run
+# stops at its next checkpoint.
+STOP = threading.Event()
 
 
 class ResumableRun:
@@ -72,6 +78,8 @@ class ResumableRun:
         atomic_write_csv(self.folder / METRICS, self.csv_rows(history))
         self.events.write(s for entry in history[self._logged:] for s in self.scalars(entry))
         self._logged = len(history)
+        if STOP.is_set():  # a Ctrl-C whose KeyboardInterrupt was lost
+            raise KeyboardInterrupt
 
     def close(self) -> None:
         """Close the event files (their writer threads); a later save opens new ones."""

@@ -58,6 +58,8 @@ def host_device_flags(environ) -> Optional[str]:
 def _interrupted(signum, frame):
     # Ctrl-C: say what happened and what was kept before the usual exit (checkpoints are written atomically)
     from gamma_coop.cli.common import err_console
+    from gamma_coop.training import STOP
+    STOP.set()  # in case the KeyboardInterrupt below is lost (`training.STOP`)
     err_console.print("\n[yellow]interrupted[/]: finished stages and checkpoints are kept; run the same command "
                       "with --resume to continue where it stopped")
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -68,6 +70,8 @@ def _interrupted(signum, frame):
 def _set_up_jax(ctx: typer.Context):
     # Set in the environment, which JAX reads when it first starts its backend: commands that never use JAX do not.
     if ctx.invoked_subcommand in ("run", "grid", "train", "data", "vae"):  # the commands that can resume
+        from gamma_coop.training import STOP
+        STOP.clear()
         previous = signal.signal(signal.SIGINT, _interrupted)
         ctx.call_on_close(lambda: signal.signal(signal.SIGINT, previous))
     # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
