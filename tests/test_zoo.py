@@ -170,8 +170,8 @@ def test_the_shipped_zoo_holds_every_grid_method_on_every_layout_in_under_3_mb()
         expected = {m for m in GRID_METHODS if human or not METHODS[m].needs_human} | ({"bc_test"} if human else set())
         assert {m for l, m in shipped if l == layout} == expected, layout
     size = sum(f.stat().st_size for f in AGENTS.rglob("*") if f.is_file())
-    assert size < 3 * 2**20, f"the zoo takes {size / 2**20:.2f} MiB"
-    assert sum(e["bytes"] for e in index["entries"]) <= size  # the index's sizes are the files'
+    assert size < 3_000_000, f"the zoo takes {size:,} bytes"
+    assert sum(e["bytes"] for e in index["entries"]) + (AGENTS / "index.json").stat().st_size == size  # as listed
 
 
 def test_float16_storage_changes_no_action_of_the_shipped_agents_on_states_of_every_layout():
