@@ -54,6 +54,26 @@ def test_config_rejects_inconsistent_settings():
         dataclasses.replace(TINY, value_loss="l1")
 
 
+def test_the_cnn_torsos_convolution_is_flaxs_with_the_same_parameters():
+    """Conv3x3 (a matmul over shifted copies, fast inside XLA:CPU's loops) against nn.Conv: the same parameter
+    tree and initial values, and the same outputs on a non-square grid (a swapped or mis-padded shift differs)."""
+    import flax.linen as nn
+    from gamma_coop.nets.policy import Conv3x3
+    init = nn.initializers.orthogonal(np.sqrt(2))
+    x = jax.random.normal(jax.random.PRNGKey(1), (3, 7, 5, 6))
+    ours, flax_conv = Conv3x3(4, init), nn.Conv(4, (3, 3), padding="SAME", kernel_init=init)
+    params = ours.init(jax.random.PRNGKey(0), x)
+    reference = flax_conv.init(jax.random.PRNGKey(0), x)
+    assert jax.tree.structure(params) == jax.tree.structure(reference)
+    assert all(np.array_equal(a, b) for a, b in zip(jax.tree.leaves(params), jax.tree.leaves(reference)))
+    params = jax.tree.map(lambda p: p + jax.random.normal(jax.random.PRNGKey(2), p.shape), params)  # a bias too
+    np.testing.assert_allclose(ours.apply(params, x), flax_conv.apply(params, x), rtol=1e-5, atol=1e-5)
+    # and the names nn.Conv had in the torso, so saved CNN policies load as they are
+    net = PolicyNet(NetConfig(torso="cnn", hidden=(8,), channels=(4, 4)))
+    saved = net.init(jax.random.PRNGKey(0), jnp.zeros((1, 1)), jnp.zeros((1, 5, 4, 26)), jnp.zeros(1, bool))
+    assert sorted(saved["params"]["actor"]) == ["Conv_0", "Conv_1", "Dense_0"]
+
+
 @pytest.mark.parametrize("net", [TINY.net, NetConfig(torso="cnn", hidden=(16,), channels=(4, 4), gru=8, activation="relu")])
 def test_training_updates_params_and_is_deterministic(net):
     cfg = dataclasses.replace(TINY, net=net, chunk_len=4 if net.gru else 1, value_norm=bool(net.gru),

@@ -185,10 +185,8 @@ def paper_network_steps_per_s(layout: str, calls: int = 1, num_envs: int = 8) ->
     from gamma_coop.rl.ppo import make_trainer
     cfg = dataclasses.replace(paper_cooperator_config(), num_envs=num_envs, updates_per_call=1)
     trainer = make_trainer(cfg, Overcooked(layout))
-    init, train = jax.jit(trainer.init), jax.jit(lambda r: trainer.train(r))
-    runner = init(jax.random.PRNGKey(0))
-    runner, _ = train(runner)
-    jax.block_until_ready(runner)
+    runner = jax.jit(trainer.init)(jax.random.PRNGKey(0))
+    train = jax.jit(lambda r: trainer.train(r)).lower(runner).compile()
     t0 = time.perf_counter()
     for _ in range(calls):
         runner, _ = train(runner)

@@ -111,7 +111,7 @@ def bench_train(layouts: str = typer.Option("cramped_room", help="comma-separate
                         for impl in ("gamma", "jaxmarl"))
         if ours.wall_s_to_200 and theirs.wall_s_to_200:
             console.print(f"{name}: gamma / jaxmarl wall time to {target:.0f} = "
-                          f"[bold]{ours.wall_s_to_200 / theirs.wall_s_to_200:.2f}x[/] (target <= 0.5x)")
+                          f"[bold]{ours.wall_s_to_200 / theirs.wall_s_to_200:.2f}x[/] (target <= 0.4x)")
         else:
             console.print(f"{name}: ratio undefined, a run did not reach {target:.0f} within {max_steps:,} steps")
     if paper_sps is not None:

@@ -14,6 +14,7 @@ state at episode starts. Feed-forward nets carry a dummy hidden of width 1 so ev
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable
 
 import flax.linen as nn
 import jax
@@ -59,6 +60,23 @@ def _orthogonal(scale: float):
     return nn.initializers.orthogonal(scale)
 
 
+class Conv3x3(nn.Module):
+    """A 3x3 "SAME" convolution with nn.Conv's parameters, computed as one matmul over the 9 shifted copies of
+    its input. XLA:CPU computes a convolution's kernel gradient ~10x slower inside a loop (each epoch of SGD is
+    one) than outside; slices and a matmul have no such cliff (docs/profile.md)."""
+    features: int
+    kernel_init: Callable
+
+    @nn.compact
+    def __call__(self, x):  # [N, W, H, C] -> [N, W, H, features]
+        kernel = self.param("kernel", self.kernel_init, (3, 3, x.shape[-1], self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        W, H = x.shape[1:3]
+        padded = jnp.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+        shifted = [padded[:, i:i + W, j:j + H] for i in range(3) for j in range(3)]
+        return jnp.concatenate(shifted, -1) @ kernel.reshape(-1, self.features) + bias
+
+
 class Torso(nn.Module):
     """Observation -> features (convs, dense layers, optional GRU)."""
     cfg: NetConfig
@@ -69,8 +87,8 @@ class Torso(nn.Module):
         act = nn.tanh if cfg.activation == "tanh" else nn.relu
         x = obs.astype(jnp.float32)
         if cfg.torso == "cnn":
-            for c in cfg.channels:
-                x = act(nn.Conv(c, (3, 3), padding="SAME", kernel_init=_orthogonal(np.sqrt(2)))(x))
+            for i, c in enumerate(cfg.channels):
+                x = act(Conv3x3(c, _orthogonal(np.sqrt(2)), name=f"Conv_{i}")(x))
         x = x.reshape(x.shape[0], -1)
         for width in cfg.hidden:
             x = act(nn.Dense(width, kernel_init=_orthogonal(np.sqrt(2)))(x))
