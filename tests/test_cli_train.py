@@ -35,6 +35,19 @@ def test_compiled_programs_are_kept_where_the_user_says(tmp_path):
     assert compilation_cache_dir({"JAX_ENABLE_COMPILATION_CACHE": "false"}) is None
 
 
+def test_a_command_keeps_its_compiled_programs_in_the_cache(tmp_path):
+    # a fresh process, as `gamma` is: JAX must not be imported before the command sets the cache's directory
+    import subprocess
+    import sys
+    script = ("from gamma_coop.cli import app\n"
+              "try:\n    app(['train', 'selfplay', '--help'])\nexcept SystemExit:\n    pass\n"
+              "import jax\nprint(jax.config.jax_compilation_cache_dir)")
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == str(tmp_path / "gamma-coop" / "xla")
+
+
 def test_python_m_lists_every_command_of_every_group():
     import subprocess
     import sys

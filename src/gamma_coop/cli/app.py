@@ -68,12 +68,8 @@ def _interrupted(signum, frame):
 
 @app.callback()
 def _set_up_jax(ctx: typer.Context):
-    # Set in the environment, which JAX reads when it first starts its backend: commands that never use JAX do not.
-    if ctx.invoked_subcommand in ("run", "grid", "train", "data", "vae"):  # the commands that can resume
-        from gamma_coop.training import STOP
-        STOP.clear()
-        previous = signal.signal(signal.SIGINT, _interrupted)
-        ctx.call_on_close(lambda: signal.signal(signal.SIGINT, previous))
+    # Set in the environment, before anything here imports JAX: JAX reads the cache's directory when it is imported,
+    # XLA its flags when it starts its backend. Commands that never use JAX do not import it.
     # Every command compiles its rollouts and trainers again on each run (tens of seconds here). XLA's persistent
     # cache keys on the program, so results are unchanged. Not for benchmarks: they report compile times.
     path = compilation_cache_dir(os.environ)
@@ -82,3 +78,8 @@ def _set_up_jax(ctx: typer.Context):
     # Host devices asked for, benchmarks included: `gamma bench cooperator` splits its runs as stages do.
     if (flags := host_device_flags(os.environ)) is not None:
         os.environ["XLA_FLAGS"] = flags
+    if ctx.invoked_subcommand in ("run", "grid", "train", "data", "vae"):  # the commands that can resume
+        from gamma_coop.training import STOP  # imports JAX
+        STOP.clear()
+        previous = signal.signal(signal.SIGINT, _interrupted)
+        ctx.call_on_close(lambda: signal.signal(signal.SIGINT, previous))
