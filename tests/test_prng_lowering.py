@@ -7,13 +7,13 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax._src.random import threefry2x32 as threefry
+import pytest
 from jax.extend.random import threefry2x32_p
 
 from gamma_coop import prng_lowering
 
-
-prng_lowering.use_unrolled()
+# a JAX that moved its lowering keeps its own (the same bits, slower to compile): nothing of ours to check then
+unrolled = pytest.mark.skipif(not prng_lowering.use_unrolled(), reason="this JAX has no unrolled threefry lowering")
 
 
 def test_the_hash_gives_random123s_known_answer():
@@ -23,7 +23,9 @@ def test_the_hash_gives_random123s_known_answer():
     assert [int(o[0]) for o in out] == [0xC4923A9C, 0x483DF7A0]
 
 
+@unrolled
 def test_the_unrolled_hash_is_jaxs_rolled_loop_bit_for_bit():
+    from jax._src.random import threefry2x32 as threefry
     rng = np.random.default_rng(0)
     k1, k2, x1, x2 = (jnp.asarray(rng.integers(0, 2**32, 1000, dtype=np.uint64).astype(np.uint32)) for _ in range(4))
     ours = jax.jit(lambda *a: threefry2x32_p.bind(*a))(k1, k2, x1, x2)
@@ -32,9 +34,11 @@ def test_the_unrolled_hash_is_jaxs_rolled_loop_bit_for_bit():
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
-def test_importing_a_layer_that_builds_programs_unrolls_the_draws():
-    # a fresh process: importing the nets (which import the env package) is enough
-    script = ("import jax, gamma_coop.nets; k = jax.random.PRNGKey(3); "
+@unrolled
+@pytest.mark.parametrize("package", ["gamma_coop.overcooked", "gamma_coop.nets"])
+def test_importing_either_lowest_layer_that_builds_programs_unrolls_the_draws(package):
+    # a fresh process that imports only that package (the nets do not import the env)
+    script = (f"import jax, {package}; k = jax.random.PRNGKey(3); "
               "print(jax.jit(lambda k: (jax.random.normal(k, (7, 5)), jax.random.split(k, 4)))"
               ".lower(k).compile().as_text().count(' while('))")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
