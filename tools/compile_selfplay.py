@@ -1,13 +1,14 @@
 """Compile time of the quick self-play trainer's two programs, cold, and the cost of a few train calls.
 
-    JAX_ENABLE_COMPILATION_CACHE=false LD_PRELOAD=libtcmalloc_minimal.so.4 python tools/compile_selfplay.py
+    JAX_ENABLE_COMPILATION_CACHE=false LD_PRELOAD=libtcmalloc_minimal.so.4 python tools/compile_selfplay.py [--rolled]
 
-Prints the seconds to lower and to compile `trainer.init` and `trainer.train` (10 PPO updates a call) on
+--rolled gives threefry back JAX's own CPU lowering (a loop) in place of `gamma_coop.prng_lowering`'s. Prints the seconds to lower and to compile `trainer.init` and `trainer.train` (10 PPO updates a call) on
 cramped_room, the time of 4 train calls, and a checksum of the parameters after them: two versions of the code
 that compute the same thing print the same checksum (docs/profile.md, "Random draws and the persistent cache").
 """
 
 import dataclasses
+import sys
 import time
 
 import jax
@@ -22,6 +23,13 @@ def timed(fn, *args):
     t0 = time.perf_counter()
     out = fn(*args)
     return out, time.perf_counter() - t0
+
+
+def use_jaxs_rolled_lowering() -> None:
+    from jax._src.random import threefry2x32 as threefry
+    from jax.extend.random import threefry2x32_p
+    from jax.interpreters import mlir
+    mlir.register_lowering(threefry2x32_p, threefry._threefry2x32_cpu_lowering_rule, platform="cpu")
 
 
 def main(calls: int = 4) -> None:
@@ -44,4 +52,6 @@ def main(calls: int = 4) -> None:
 
 
 if __name__ == "__main__":
+    if "--rolled" in sys.argv[1:]:
+        use_jaxs_rolled_lowering()
     main()
