@@ -11,7 +11,7 @@ import gamma_coop
 # Bottom to top; a module belongs to the layer of its longest matching prefix.
 LAYERS = (
     ("gamma_coop", "gamma_coop.artifacts", "gamma_coop.progress", "gamma_coop.training", "gamma_coop.tblog",
-     "gamma_coop.execution", "gamma_coop.prng_lowering"),
+     "gamma_coop.execution", "gamma_coop.prng_lowering", "gamma_coop.shuffle"),
     ("gamma_coop.overcooked",),
     ("gamma_coop.data",),
     ("gamma_coop.nets",),

@@ -26,6 +26,7 @@ from gamma_coop.overcooked import Overcooked
 from gamma_coop.partners.population import Member, load_population, save_population
 from gamma_coop.partners.rollout import evaluate_pair
 from gamma_coop.progress import track
+from gamma_coop.shuffle import permutation
 from gamma_coop.training import ResumableRun
 
 
@@ -94,7 +95,7 @@ def train_bc(obs: np.ndarray, actions: np.ndarray, is_val: np.ndarray, cfg: BCCo
 
     @jax.jit
     def epoch(params, opt_state, key):
-        order = jax.random.permutation(key, len(train_y))[:n_batches * batch].reshape(n_batches, batch)
+        order = permutation(key, len(train_y))[:n_batches * batch].reshape(n_batches, batch)
 
         def step(carry, idx):
             params, opt_state = carry

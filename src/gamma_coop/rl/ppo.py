@@ -40,6 +40,7 @@ from gamma_coop.partners import Partner, drive
 from gamma_coop.rl.config import PPOConfig
 from gamma_coop.rl.losses import (explained_variance, gae, normalise_per_kind, ppo_loss, update_value_stats,
                                   value_moments)
+from gamma_coop.shuffle import permutation
 
 
 @dataclasses.dataclass(frozen=True)
@@ -380,7 +381,7 @@ def make_trainer(cfg: PPOConfig, env: Overcooked, scenario: Scenario = Scenario(
 
         def epoch(carry, key):
             params, opt_state = carry
-            order = jax.random.permutation(key, num_seq).reshape(cfg.minibatches, -1)
+            order = permutation(key, num_seq).reshape(cfg.minibatches, -1)
 
             def minibatch(carry, idx):
                 params, opt_state = carry
