@@ -344,8 +344,12 @@ def run_bench(games: int = 20, layout: str = "cramped_room", tick_ms: int = 150,
         async def everyone():
             stop = asyncio.Event()
             attack = asyncio.create_task(hostile_client(server.url, stop)) if hostile else None
-            clients = await asyncio.gather(*[scripted_participant(server.url, i) for i in range(games)])
-            stop.set()
+            try:
+                clients = await asyncio.gather(*[scripted_participant(server.url, i) for i in range(games)])
+            finally:
+                # Also when a participant fails: the attacks' loops end on `stop`, and cancelling them is not enough
+                # (Python 3.11's wait_for can swallow a cancellation, and one such loop ran for 20 minutes).
+                stop.set()
             return clients, (await attack if attack else None)
 
         clients, attacked = asyncio.run(everyone())
