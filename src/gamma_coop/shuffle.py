@@ -1,8 +1,9 @@
 """`permutation(key, n)`: `jax.random.permutation(key, n)` to the bit, built from sorts that XLA:CPU runs fast.
 
 JAX shuffles by stable key-value sorts on random 32-bit keys, two rounds for the PPO minibatches' 4,096 or
-8,192 rows. XLA:CPU runs a key-value sort by calling a compiled comparator once per comparison (0.9 ms for 4,096
-rows here). A sort of one uint32 array goes to `std::sort` instead (0.14 ms). A stable sort by a 32-bit key is
+8,192 rows. XLA:CPU runs a key-value sort by calling a compiled comparator once per comparison. A sort of one
+uint32 array goes to `std::sort` instead: the permutation of 4,096 rows takes 0.55 ms against JAX's 2.13 ms here
+(`tools/permutation_ab.py`, docs/profile.md). A stable sort by a 32-bit key is
 two such sorts, least significant digit first. The first sorts the key's low bits with each row's position packed
 below them. The second sorts the high bits with each row's rank from the first sort packed below them. The keys
 are the same and so is the order, so the permutation is the same (tests/test_shuffle.py). Positions must fit in
