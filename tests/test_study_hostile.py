@@ -95,25 +95,32 @@ def test_declared_and_streamed_bodies_over_the_limit_are_413_for_every_route(ser
 
 
 async def _flood(server, token: str, sockets: int, seconds: float) -> dict:
-    """Open `sockets` websockets of one session and send actions on all of them as fast as they go."""
+    """Open `sockets` websockets of one session, then send actions on every open one as fast as they go. Every
+    handshake settles before the first action: a socket closed for flooding puts its session in a cool-down, which
+    would refuse a handshake still under way (the designed refusal, but not the per-session limit counted here)."""
     url = server.url.replace("http", "ws") + f"/ws/{token}"
     outcome = {"refused": 0, "closed_by_server": 0, "sent": 0}
 
-    async def one():
+    async def connect():
         try:
-            async with websockets.connect(url) as ws:
+            return await websockets.connect(url)
+        except websockets.exceptions.InvalidStatus:
+            outcome["refused"] += 1
+
+    async def flood(ws):
+        try:
+            async with ws:
                 end = time.monotonic() + seconds
                 while time.monotonic() < end:
                     await ws.send('{"type": "action", "action": 1}')
                     outcome["sent"] += 1
                     if outcome["sent"] % 50 == 0:
                         await asyncio.sleep(0)
-        except websockets.exceptions.InvalidStatus:
-            outcome["refused"] += 1
         except websockets.exceptions.ConnectionClosed:
             outcome["closed_by_server"] += 1
 
-    await asyncio.gather(*[one() for _ in range(sockets)])
+    opened = [ws for ws in await asyncio.gather(*[connect() for _ in range(sockets)]) if ws is not None]
+    await asyncio.gather(*[flood(ws) for ws in opened])
     return outcome
 
 
