@@ -41,11 +41,14 @@ def test_a_command_keeps_its_compiled_programs_in_the_cache(tmp_path):
     import sys
     script = ("from gamma_coop.cli import app\n"
               "try:\n    app(['train', 'selfplay', '--help'])\nexcept SystemExit:\n    pass\n"
-              "import jax\nprint(jax.config.jax_compilation_cache_dir)")
-    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+              "import jax\nprint(jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
     env["XDG_CACHE_HOME"] = str(tmp_path)
-    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, check=True)
-    assert out.stdout.strip().splitlines()[-1] == str(tmp_path / "gamma-coop" / "xla")
+    for own_threshold, kept in ((None, "0.0"), ("2.5", "2.5")):  # every program is kept, unless the user says
+        run_env = env if own_threshold is None else {**env, "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": own_threshold}
+        out = subprocess.run([sys.executable, "-c", script], env=run_env, capture_output=True, text=True, check=True)
+        assert out.stdout.strip().splitlines()[-1].split() == [str(tmp_path / "gamma-coop" / "xla"), kept]
 
 
 def test_python_m_lists_every_command_of_every_group():

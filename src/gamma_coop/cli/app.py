@@ -75,6 +75,9 @@ def _set_up_jax(ctx: typer.Context):
     path = compilation_cache_dir(os.environ)
     if path is not None and ctx.invoked_subcommand != "bench":
         os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path)
+        # Every program, not only those that took JAX's default 1 s to compile: a stage's hundreds of small ones then
+        # load too, and a second base seed compiles in 0.20x of the first's time, not 0.36x (docs/profile.md).
+        os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     # Host devices asked for, benchmarks included: `gamma bench cooperator` splits its runs as stages do.
     if (flags := host_device_flags(os.environ)) is not None:
         os.environ["XLA_FLAGS"] = flags
