@@ -8,11 +8,21 @@ import pytest
 from typer.testing import CliRunner
 
 from gamma_coop.cli import app
-from gamma_coop.replicate import ReplicationConfig, parse_base_seeds, parse_hypotheses, run_replication
+from gamma_coop.replicate import (ReplicationConfig, compile_summary, parse_base_seeds, parse_hypotheses,
+                                  run_replication)
 
 TINY = dict(fcp_seeds=2, heldout=1, population_steps=1, dataset_episodes=8, vae_epochs=1, vae_width=16,
             finetune_epochs=1, bc_epochs=2, cooperator_steps=1, eval_episodes=2, curve_episodes=2, curve_points=2,
             coverage=False, ppo_envs=8)
+
+
+def test_the_compile_summary_counts_the_stages_that_ran_and_compares_with_the_first_base_seed():
+    first = {"base_seed": 2, "compile_s": {"vae": 80.0, "cooperator": 40.0}, "cached_stages": []}
+    second = {"base_seed": 3, "compile_s": {"vae": 16.0, "cooperator": 8.0, "kept": 50.0, "never": None},
+              "cached_stages": ["kept"]}  # a kept stage's record is from its own run: not this one's compiling
+    assert compile_summary([first]) == "base seed 2: 120.0 s compiling in the 2 stages it ran"
+    assert compile_summary([first, second]) == ("base seed 3: 24.0 s compiling in the 2 stages it ran "
+                                                "(0.20x base seed 2's 120.0 s)")
 
 
 @pytest.mark.slow

@@ -49,6 +49,7 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
     from gamma_coop.artifacts import CheckpointError
     from gamma_coop.evaluation.report import results_markdown
     from gamma_coop.experiment import DEFAULT_METHODS, METHODS, PipelineError, RunConfig, run_experiment
+    from gamma_coop.replicate import compile_summary
     check_preset(preset)
     game(layout)
     chosen = parse_methods(methods, {"default": DEFAULT_METHODS, "all": tuple(METHODS)})
@@ -64,6 +65,7 @@ def run_cmd(layout: str = LAYOUT, preset: str = PRESET,
     cached = results["cached_stages"]
     console.print(f"[bold]done in {results['wall_s']:.0f} s[/] ({len(results['stages'])} stages"
                   + (f", {len(cached)} kept from before" if cached else "") + f"): {report}")
+    console.print(compile_summary([results]))  # a second base seed in the same XLA cache compiles little
 
 
 def grid_cmd(layouts: str = typer.Option("all", help="'all' (the paper's six) or comma-separated names"),
