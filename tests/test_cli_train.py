@@ -41,7 +41,8 @@ def test_a_command_keeps_its_compiled_programs_in_the_cache(tmp_path):
     import sys
     script = ("from gamma_coop.cli import app\n"
               "try:\n    app(['train', 'selfplay', '--help'])\nexcept SystemExit:\n    pass\n"
-              "import jax\nprint(jax.config.jax_compilation_cache_dir, jax.config.jax_persistent_cache_min_compile_time_secs)")
+              "import jax\nprint(jax.config.jax_compilation_cache_dir,"
+              " jax.config.jax_persistent_cache_min_compile_time_secs)")
     env = {k: v for k, v in os.environ.items()
            if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
     env["XDG_CACHE_HOME"] = str(tmp_path)
